@@ -1,0 +1,66 @@
+#!/usr/bin/env python3
+"""Set up skyherd in a local virtual environment and run it; needs only Python >= 3.11 with pip.
+
+    python3 dev.py demo            the paper's 25-robot demo: figures and summary in runs/sinusoid/
+    python3 dev.py test [ARGS]     the whole test suite (ARGS go to pytest)
+    python3 dev.py skyherd ARGS    any skyherd command, e.g. `python3 dev.py skyherd reproduce table1`
+
+The environment lives in .venv/ and is (re)installed whenever pyproject.toml changes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+import venv
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent
+VENV = ROOT / ".venv"
+STAMP = VENV / ".skyherd-installed"
+BIN = VENV / ("Scripts" if os.name == "nt" else "bin")
+PYTHON = BIN / ("python.exe" if os.name == "nt" else "python")
+
+
+def _fingerprint() -> str:
+    return hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()
+
+
+def ensure_environment() -> None:
+    """Create .venv and install skyherd with every optional dependency, unless already done."""
+    if sys.version_info < (3, 11):
+        sys.exit(f"skyherd needs Python >= 3.11; this is {sys.version.split()[0]}")
+    if STAMP.exists() and STAMP.read_text() == _fingerprint() and PYTHON.exists():
+        return
+    if not PYTHON.exists():
+        print(f"creating {VENV.relative_to(ROOT)}/", flush=True)
+        venv.EnvBuilder(with_pip=True).create(VENV)
+    print("installing skyherd and its dependencies (once)", flush=True)
+    pip = [str(PYTHON), "-m", "pip", "--disable-pip-version-check", "--quiet"]
+    subprocess.run(pip + ["install", "--upgrade", "pip>=23.1"], check=True)
+    subprocess.run(pip + ["install", "-e", f"{ROOT}[all]"], check=True)
+    STAMP.write_text(_fingerprint())
+
+
+def main(argv: list[str]) -> int:
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(__doc__)
+        return 0
+    what, rest = argv[0], argv[1:]
+    if what not in ("demo", "test", "skyherd"):
+        print(f"unknown command {what!r}\n{__doc__}", file=sys.stderr)
+        return 2
+    ensure_environment()
+    if what == "demo":
+        cmd = [str(BIN / "skyherd"), "run", "sinusoid", "--out", str(ROOT / "runs" / "sinusoid"), *rest]
+    elif what == "test":
+        cmd = [str(PYTHON), "-m", "pytest", *rest]
+    else:
+        cmd = [str(BIN / "skyherd"), *rest]
+    return subprocess.run(cmd, cwd=ROOT).returncode
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,83 @@
+"""The spanning ellipse and its symmetry.
+
+One ellipse has four descriptions: (theta + k pi/2, s1, s2) with s1 and s2 swapped for odd k. These helpers
+move between the abstract state a = (mu_x, mu_y, theta, s1, s2) and the covariance (mu, Sigma), choose the
+description nearest a reference orientation, and measure errors on the ellipse rather than on its labels.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+MU = slice(0, 2)
+THETA, S1, S2 = 2, 3, 4
+
+
+def wrap_half_pi(angle: ArrayLike) -> NDArray[np.float64]:
+    """Wrap an angle into (-pi/4, pi/4]: the orientation error on the ellipse's pi/2 symmetry."""
+    angle = np.asarray(angle, dtype=float)
+    return -(np.mod(-angle + np.pi / 4, np.pi / 2) - np.pi / 4)
+
+
+def nearest_representative(a: ArrayLike, theta_ref: float) -> NDArray[np.float64]:
+    """The description of the ellipse ``a`` whose theta is nearest ``theta_ref`` (MATH.md section 1).
+
+    Returns a copy of ``a`` with theta moved by a multiple of pi/2 (and s1, s2 swapped for odd multiples),
+    so that |theta - theta_ref| <= pi/4.
+    """
+    out = np.array(a, dtype=float, copy=True)
+    k = np.round((theta_ref - out[THETA]) / (np.pi / 2))
+    out[THETA] += k * np.pi / 2
+    if int(k) % 2:
+        out[S1], out[S2] = out[S2], out[S1]
+    return out
+
+
+def rotation(theta: float) -> NDArray[np.float64]:
+    """R(theta), the body frame of the ellipse (Eq. 6)."""
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+def to_covariance(a: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(mu, Sigma) with Sigma = R(theta) diag(s1, s2) R(theta)^T (MATH.md section 1)."""
+    a = np.asarray(a, dtype=float)
+    r = rotation(a[THETA])
+    return a[MU].copy(), (r * a[[S1, S2]]) @ r.T
+
+
+def from_covariance(
+    mu: ArrayLike, sigma: ArrayLike, theta_ref: float | None = None
+) -> NDArray[np.float64]:
+    """The abstract state of (mu, Sigma) (Eqs. 5-7), its theta the description nearest ``theta_ref``.
+
+    Without a reference, theta is the major axis (s1 >= s2), in (-pi/2, pi/2].
+    """
+    sigma = np.asarray(sigma, dtype=float)
+    sxx, sxy, syy = sigma[0, 0], sigma[0, 1], sigma[1, 1]
+    theta0 = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+    mean = 0.5 * (sxx + syy)
+    radius = np.hypot(0.5 * (sxx - syy), sxy)
+    a = np.array([mu[0], mu[1], theta0, mean + radius, mean - radius], dtype=float)
+    if theta_ref is not None:
+        a = nearest_representative(a, theta_ref)
+    return a
+
+
+def abstract_error(a: ArrayLike, a_des: ArrayLike) -> NDArray[np.float64]:
+    """a - a_des measured on the ellipse: a_des is first replaced by its description nearest a's theta.
+
+    Returns (d_mu_x, d_mu_y, d_theta, d_s1, d_s2) with d_theta in (-pi/4, pi/4]. Works on (5,) or (T, 5).
+    """
+    a = np.asarray(a, dtype=float)
+    a_des = np.asarray(a_des, dtype=float)
+    a2, d2 = np.atleast_2d(a), np.atleast_2d(a_des)
+    d2 = np.broadcast_to(d2, a2.shape).copy()
+    k = np.round((a2[:, THETA] - d2[:, THETA]) / (np.pi / 2))
+    d2[:, THETA] += k * np.pi / 2
+    odd = (k.astype(np.int64) % 2) == 1
+    d2[odd, S1], d2[odd, S2] = d2[odd, S2], d2[odd, S1].copy()
+    err = a2 - d2
+    err[:, THETA] = wrap_half_pi(err[:, THETA])
+    return err.reshape(a.shape) if a.ndim == 1 and a_des.ndim == 1 else err

@@ -1,0 +1,127 @@
+"""The aerial robot's abstract controller (Eq. 20) and the speed bound it respects.
+
+Two forms, the same broadcast (a, a_dot):
+
+* ``abstract`` (the paper's Eq. 20): a_dot = a_dot_des + K (a_des - a), where a_des is first replaced by its
+  description nearest the estimate's theta, so the theta error lies in (-pi/4, pi/4] and targets with
+  s1 < s2 are as reachable as any other (MATH.md section 1).
+* ``covariance`` (MATH.md section 2): mu_dot = mu_dot_des + k_mu (mu_des - mu) and
+  Sigma_dot = Sigma_dot_des + k_s (Sigma_des - Sigma). No angle and no choice of description enters: the
+  ellipse moves along a straight line in covariance space, through s1 = s2 as through any other shape.
+  The command is then written as a_dot in the broadcast's frame, which reproduces Sigma_dot exactly.
+
+Either command is then scaled down as a whole, if needed, so that no robot is asked for more than
+``speed_limit``: the aerial robot bounds the fastest robot's speed from the abstract state alone, since
+every robot's velocity is mu_dot + A (q_i - mu) and the team lies within ``extent_sigmas`` standard
+deviations of its mean along each axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from skyherd.abstraction.ellipse import MU, S1, S2, THETA, abstract_error, rotation, to_covariance
+from skyherd.abstraction.field import field_matrix, sigma_dot
+from skyherd.errors import ShapeCommandError
+
+ControllerForm = Literal["abstract", "covariance"]
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Gains K = diag(k_mu, k_mu, k_theta, k_s, k_s), the form, and the speed bound."""
+
+    k_mu: float = 2.0
+    k_theta: float = 2.0
+    k_s: float = 2.0
+    form: ControllerForm = "abstract"
+    speed_limit: float | None = None
+    extent_sigmas: float = 2.5
+
+    def __post_init__(self) -> None:
+        for name in ("k_mu", "k_theta", "k_s"):
+            if not getattr(self, name) > 0:
+                raise ShapeCommandError(f"controller.{name} must be positive (K positive definite)")
+        if self.form not in ("abstract", "covariance"):
+            raise ShapeCommandError(f"controller.form must be 'abstract' or 'covariance', got {self.form!r}")
+
+    @property
+    def gains(self) -> NDArray[np.float64]:
+        return np.array([self.k_mu, self.k_mu, self.k_theta, self.k_s, self.k_s])
+
+
+def fastest_robot_speed(a: ArrayLike, a_dot: ArrayLike, extent_sigmas: float) -> float:
+    """An upper bound of max_i |u~_i| for robots within ``extent_sigmas`` standard deviations.
+
+    |mu_dot + A d| <= |mu_dot| + ||A R diag(k sqrt(s1), k sqrt(s2))||_2 over the ellipse
+    {d = R diag(k sqrt s1, k sqrt s2) z, |z| <= 1}.
+    """
+    a = np.asarray(a, dtype=float)
+    mu_dot, mat = field_matrix(a, a_dot)
+    scale = extent_sigmas * np.sqrt(np.maximum(a[[S1, S2]], 0.0))
+    reach = np.linalg.norm(mat @ rotation(a[THETA]) * scale, 2)
+    return float(np.hypot(*mu_dot) + reach)
+
+
+def covariance_to_a_dot(a: NDArray[np.float64], mu_dot: NDArray[np.float64],
+                        sig_dot: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Write (mu_dot, Sigma_dot) as a_dot in the frame of ``a``; returns (a, a_dot).
+
+    s1_dot and s2_dot are the diagonal of Sigma_dot in the ellipse's frame and theta_dot its off-diagonal
+    over (s1 - s2). On an exactly circular team every direction is a principal axis, so ``a`` is re-described
+    along the eigenvectors of Sigma_dot, where the off-diagonal vanishes and theta_dot = 0.
+    """
+    a = a.copy()
+    if a[S1] == a[S2]:
+        lam, vec = np.linalg.eigh(sig_dot)
+        a[THETA] = np.arctan2(vec[1, 1], vec[0, 1])
+    r = rotation(a[THETA])
+    body = r.T @ sig_dot @ r
+    a_dot = np.empty(5)
+    a_dot[MU] = mu_dot
+    a_dot[S1], a_dot[S2] = body[0, 0], body[1, 1]
+    a_dot[THETA] = body[0, 1] / (a[S1] - a[S2]) if a[S1] != a[S2] else 0.0
+    return a, a_dot
+
+
+class AbstractController:
+    """Eq. 20 (or its covariance form): (a_est, a_des, a_dot_des) -> (a, a_dot) to broadcast."""
+
+    def __init__(self, config: ControllerConfig | None = None) -> None:
+        self.config = config or ControllerConfig()
+
+    def command(
+        self, a_est: ArrayLike, a_des: ArrayLike, a_dot_des: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The broadcast pair (a, a_dot). ``a`` is a_est, re-described only on an exactly circular team."""
+        cfg = self.config
+        a_est = np.asarray(a_est, dtype=float)
+        a_des = np.asarray(a_des, dtype=float)
+        a_dot_des = np.asarray(a_dot_des, dtype=float)
+        if a_des[S1] <= 0 or a_des[S2] <= 0:
+            raise ShapeCommandError(
+                f"commanded shape must be positive, got s1 = {a_des[S1]:g}, s2 = {a_des[S2]:g}"
+            )
+        if cfg.form == "abstract":
+            a_out = a_est
+            a_dot = a_dot_des - cfg.gains * abstract_error(a_est, a_des)
+            # a_dot_des belongs to a_des's own description; if the error swapped s1 and s2, swap it too.
+            k = np.round((a_est[THETA] - a_des[THETA]) / (np.pi / 2))
+            if int(k) % 2:
+                a_dot[S1] += a_dot_des[S2] - a_dot_des[S1]
+                a_dot[S2] += a_dot_des[S1] - a_dot_des[S2]
+        else:
+            mu, sig = to_covariance(a_est)
+            mu_des, sig_des = to_covariance(a_des)
+            mu_dot = a_dot_des[MU] + cfg.k_mu * (mu_des - mu)
+            sig_dot = sigma_dot(a_des, a_dot_des) + cfg.k_s * (sig_des - sig)
+            a_out, a_dot = covariance_to_a_dot(a_est, mu_dot, sig_dot)
+        if cfg.speed_limit is not None:
+            fastest = fastest_robot_speed(a_out, a_dot, cfg.extent_sigmas)
+            if fastest > cfg.speed_limit:
+                a_dot = a_dot * (cfg.speed_limit / fastest)
+        return a_out, a_dot

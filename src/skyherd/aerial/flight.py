@@ -1,0 +1,40 @@
+"""The aerial robot's own motion (Eq. 4 and Section IV-C): kinematic, x, y over the team's mean, z to z_des."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+
+@dataclass(frozen=True)
+class FlightConfig:
+    """Gains (k_x, k_y, k_z) > 0, the altitude z_des (m) and the start position."""
+
+    gains: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    z_des: float = 3.0
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass
+class AerialRobot:
+    """q_A_dot = u_A with u_A = K (target - q_A), target = (mu_x, mu_y, z_des) (Section IV-C)."""
+
+    config: FlightConfig = field(default_factory=FlightConfig)
+    position: NDArray[np.float64] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.position = np.array(self.config.start, dtype=float)
+
+    def velocity(self, mu: ArrayLike) -> NDArray[np.float64]:
+        """u_A of Eq. 4 for the current mean estimate."""
+        target = np.array([mu[0], mu[1], self.config.z_des], dtype=float)
+        return np.asarray(self.config.gains) * (target - self.position)
+
+    def step(self, mu: ArrayLike, dt: float) -> NDArray[np.float64]:
+        """Advance by dt, exactly for a target held constant over the step; returns the new position."""
+        target = np.array([mu[0], mu[1], self.config.z_des], dtype=float)
+        blend = 1.0 - np.exp(-np.asarray(self.config.gains) * dt)
+        self.position = self.position + blend * (target - self.position)
+        return self.position

@@ -1,0 +1,94 @@
+"""``skyherd run SCENARIO``: one run, written to a folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+from rich.table import Table
+
+from skyherd.cli import cli
+from skyherd.cli.common import console, fmt, progress_bar
+from skyherd.sim.output import write_run
+from skyherd.sim.scenario import builtin_names, load_scenario, parse_scenario
+from skyherd.sim.simulator import Simulation
+
+
+def scenario_from_options(spec: str, seed: int | None, robots: int | None, duration: float | None,
+                          controller: str | None = None, law: str | None = None,
+                          v_min: float | None = None):
+    sc = load_scenario(spec)
+    data = sc.model_dump()
+    for key, value in (("seed", seed), ("robots", robots), ("duration", duration)):
+        if value is not None:
+            data[key] = value
+    if controller is not None:
+        data["controller"]["form"] = controller
+    if law is not None:
+        data["controller"]["law"] = law
+    if v_min is not None:
+        data["robot"]["v_min"] = v_min
+    return parse_scenario(data, f"{spec} with command-line options")
+
+
+@cli.command()
+@click.argument("scenario")
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Folder for the artifacts [default: runs/<scenario name>].")
+@click.option("--seed", type=int, default=None, help="Random seed of the start (overrides the scenario).")
+@click.option("--robots", type=int, default=None, help="Number of ground robots (overrides the scenario).")
+@click.option("--duration", type=float, default=None, help="Length of the run in seconds.")
+@click.option("--record-every", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Record every K-th step (for long or large runs).")
+@click.option("--controller", type=click.Choice(["abstract", "covariance"]), default=None,
+              help="Form of the aerial robot's abstract controller.")
+@click.option("--law", type=click.Choice(["lyapunov", "eq11"]), default=None,
+              help="How each ground robot evaluates the minimum-norm field.")
+@click.option("--v-min", type=float, default=None, help="Stepper minimum wheel speed, m/s.")
+@click.option("--figures/--no-figures", default=True, show_default=True, help="Write the PNG figures.")
+@click.option("--animation/--no-animation", default=True, show_default=True, help="Write animation.gif.")
+def run(scenario: str, out: Path | None, seed: int | None, robots: int | None, duration: float | None,
+        record_every: int, controller: str | None, law: str | None, v_min: float | None,
+        figures: bool, animation: bool) -> None:
+    """Run SCENARIO (a built-in name or a TOML file) and write trajectory.npz, summary.json and figures.
+
+    Built-in scenarios: sinusoid (25 robots, the paper's time-varying trajectory) and waypoints (4 robots,
+    the paper's two way-points).
+    """
+    sc = scenario_from_options(scenario, seed, robots, duration, controller, law, v_min)
+    out = out or Path("runs") / sc.name
+    sim = Simulation(sc, record_every=record_every)
+    with progress_bar(f"{sc.name}: {sc.robots} robots", sc.steps) as advance:
+        result = sim.run(progress=advance)
+    with console.status("writing figures" if figures else "writing"):
+        paths = write_run(result, out, figures=figures, animation=animation)
+    s = result.summary
+    table = Table(title=f"{sc.name}: {sc.robots} robots, {sc.duration:g} s, seed {sc.seed}")
+    table.add_column("MSE")
+    table.add_column("xy (m^2)")
+    table.add_column("theta (rad^2)")
+    table.add_column("shape")
+    windows = ", ".join(f"[{a:g}, {b:g})" for a, b in s["windows"])
+    table.add_row(f"steady state {windows}", *(fmt(s["mse"][k]) for k in ("xy", "theta", "shape")))
+    table.add_row("whole run", *(fmt(s["mse_whole_run"][k]) for k in ("xy", "theta", "shape")))
+    console.print(table)
+    console.print(
+        f"min separation {s['min_separation']:.3f} m (2 epsilon = {2 * s['epsilon']:.2f} m), "
+        f"collisions {s['collisions']}, broadcast {s['broadcast_bytes']} bytes, wall {s['wall_time']:.1f} s"
+    )
+    console.print(f"wrote {len(paths)} files to {out}/: " + ", ".join(p.name for p in paths))
+
+
+@cli.command()
+@click.option("--show", "show", default=None, help="Print one built-in scenario's TOML.")
+def scenarios(show: str | None) -> None:
+    """List the built-in scenarios (or print one, to copy and edit)."""
+    from importlib import resources
+
+    if show:
+        load_scenario(show)
+        click.echo(resources.files("skyherd").joinpath("scenarios", f"{show}.toml").read_text())
+        return
+    for name in builtin_names():
+        sc = load_scenario(name)
+        click.echo(f"{name:12s} {sc.robots:4d} robots, {sc.duration:g} s, trajectory {sc.trajectory.kind}")

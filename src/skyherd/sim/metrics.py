@@ -1,0 +1,58 @@
+"""How well the team followed a_des: the MSE of Tables I and II, and how close robots came.
+
+Definitions (used everywhere, stated in the README), over a set of time windows:
+
+* xy    = mean of |mu - mu_des|^2 (m^2);
+* theta = mean of the squared orientation error, wrapped on the ellipse's symmetry (rad^2);
+* shape = mean of ((s1 - s1_des)^2 + (s2 - s2_des)^2) / 2,
+
+where a_des is first replaced by its description nearest the team's theta, so that the error is that of
+the ellipse and not of its labels.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from skyherd.abstraction.ellipse import abstract_error
+
+
+def squared_errors(a: NDArray[np.float64], a_des: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(T, 3): per-step squared errors (xy, theta, shape)."""
+    err = abstract_error(np.atleast_2d(a), np.atleast_2d(a_des))
+    return np.column_stack([
+        err[:, 0] ** 2 + err[:, 1] ** 2,
+        err[:, 2] ** 2,
+        0.5 * (err[:, 3] ** 2 + err[:, 4] ** 2),
+    ])
+
+
+def windows_after_settling(
+    segments: list[tuple[float, float]], settle: float
+) -> list[tuple[float, float]]:
+    """Each segment of a_des without its first ``settle`` seconds (the transient after a new command)."""
+    return [(t0 + settle, t1) for t0, t1 in segments if t0 + settle < t1]
+
+
+def mse(
+    t: NDArray[np.float64], sq: NDArray[np.float64], windows: list[tuple[float, float]] | None = None
+) -> dict[str, float]:
+    """Mean of the squared errors over the half-open windows [t0, t1) (all of t if None)."""
+    if windows is None:
+        mask = np.ones(t.shape, dtype=bool)
+    else:
+        mask = np.zeros(t.shape, dtype=bool)
+        for t0, t1 in windows:
+            mask |= (t >= t0 - 1e-9) & (t < t1 - 1e-9)
+    if not mask.any():
+        return {"xy": float("nan"), "theta": float("nan"), "shape": float("nan")}
+    m = sq[mask].mean(axis=0)
+    return {"xy": float(m[0]), "theta": float(m[1]), "shape": float(m[2])}
+
+
+def nearest_neighbour_distances(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Each reference point's distance to its nearest other reference point (N,)."""
+    dist, _ = cKDTree(q).query(q, k=2)
+    return dist[:, 1]

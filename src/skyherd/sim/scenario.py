@@ -1,0 +1,208 @@
+"""Scenarios: everything a run needs, from a TOML file or a built-in name, validated field by field.
+
+A malformed file is reported as ``<file>: <field>: <problem>`` for every bad field, never as a traceback.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from skyherd.aerial.controller import ControllerConfig
+from skyherd.aerial.flight import FlightConfig
+from skyherd.aerial.trajectory import Sinusoid, Trajectory, Waypoints
+from skyherd.errors import ScenarioError
+from skyherd.ground.robot import DiffDrive
+
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class StartConfig(_Strict):
+    """Initial poses: a jittered grid (Fig. 4(a)) or uniform random in a box; headings uniform random."""
+
+    kind: Literal["grid", "random"] = "grid"
+    spacing: Positive = 1.0
+    jitter: NonNegative = 0.05
+    center: tuple[float, float] = (0.0, 0.0)
+    heading: float | Literal["random"] = "random"
+
+
+class RobotConfig(_Strict):
+    offset: Positive = 0.05
+    radius: Positive = 0.15
+    wheel_base: Positive = 0.21
+    wheel_speed_max: Positive = 0.5
+    v_min: NonNegative = 0.0
+
+    @model_validator(mode="after")
+    def _vmin_below_top(self) -> "RobotConfig":
+        if self.v_min >= self.wheel_speed_max:
+            raise ValueError(f"v_min ({self.v_min}) must be below wheel_speed_max ({self.wheel_speed_max})")
+        return self
+
+    def build(self) -> DiffDrive:
+        return DiffDrive(**self.model_dump())
+
+
+class ControllerSection(_Strict):
+    """The abstract controller (Eq. 20) and the ground law's form."""
+
+    k_mu: Positive = 2.0
+    k_theta: Positive = 2.0
+    k_s: Positive = 2.0
+    form: Literal["abstract", "covariance"] = "abstract"
+    law: Literal["lyapunov", "eq11"] = "lyapunov"
+    speed_limit: Positive | Literal["auto"] | None = "auto"
+    extent_sigmas: Positive = 2.5
+
+    def build(self, robot: DiffDrive) -> ControllerConfig:
+        limit = robot.reference_speed_max if self.speed_limit == "auto" else self.speed_limit
+        return ControllerConfig(
+            k_mu=self.k_mu, k_theta=self.k_theta, k_s=self.k_s, form=self.form,
+            speed_limit=limit, extent_sigmas=self.extent_sigmas,
+        )
+
+
+def _check_shape(values: tuple[float, float], where: str) -> None:
+    if min(values) <= 0:
+        raise ValueError(f"{where} must be positive (got s1 = {values[0]}, s2 = {values[1]})")
+
+
+class SinusoidSection(_Strict):
+    kind: Literal["sinusoid"]
+    speed: float = 0.1
+    wavelength: Positive = 10.0
+    amplitude: float = 1.0
+    s1: float = 1.5
+    s2: float = 1.0
+    x0: float = 0.0
+
+    @model_validator(mode="after")
+    def _shape(self) -> "SinusoidSection":
+        _check_shape((self.s1, self.s2), "the shape variances s1, s2")
+        return self
+
+    def build(self) -> Trajectory:
+        return Sinusoid(**self.model_dump(exclude={"kind"}))
+
+
+class WaypointsSection(_Strict):
+    kind: Literal["waypoints"]
+    points: list[tuple[float, float, float, float, float]] = Field(min_length=1)
+    hold: Positive = 40.0
+
+    @field_validator("points")
+    @classmethod
+    def _shapes(cls, pts: list[tuple[float, ...]]) -> list[tuple[float, ...]]:
+        for i, p in enumerate(pts):
+            _check_shape((p[3], p[4]), f"way-point {i}: s1, s2 (the 4th and 5th numbers)")
+        return pts
+
+    def build(self) -> Trajectory:
+        return Waypoints(points=tuple(tuple(p) for p in self.points), hold=self.hold)
+
+
+class AerialSection(_Strict):
+    gains: tuple[Positive, Positive, Positive] = (1.0, 1.0, 1.0)
+    z_des: Positive = 3.0
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def build(self) -> FlightConfig:
+        return FlightConfig(gains=self.gains, z_des=self.z_des, start=self.start)
+
+
+class MetricsSection(_Strict):
+    settle: NonNegative = 20.0
+    """Seconds excluded at the start of every constant way-point (or of a continuous trajectory)."""
+
+
+class Scenario(_Strict):
+    """A complete, validated run description."""
+
+    name: str = "custom"
+    robots: Annotated[int, Field(ge=3)] = 25
+    duration: Positive = 200.0
+    dt: Positive = 0.02
+    seed: Annotated[int, Field(ge=0)] = 0
+    delta: NonNegative = 0.05
+    estimator: Literal["truth"] = "truth"
+    """How the aerial robot estimates a (see ``skyherd.aerial.estimator.make_estimator``)."""
+    backend: Literal["kinematic"] = "kinematic"
+    """Which world simulates the robots (see ``skyherd.world.make_world``)."""
+    start: StartConfig = StartConfig()
+    robot: RobotConfig = RobotConfig()
+    controller: ControllerSection = ControllerSection()
+    trajectory: Annotated[Union[SinusoidSection, WaypointsSection], Field(discriminator="kind")]
+    aerial: AerialSection = AerialSection()
+    metrics: MetricsSection = MetricsSection()
+
+    @model_validator(mode="after")
+    def _steps(self) -> "Scenario":
+        if self.dt > self.duration:
+            raise ValueError(f"dt ({self.dt}) is longer than the run ({self.duration})")
+        return self
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.duration / self.dt))
+
+    def with_overrides(self, **changes: Any) -> "Scenario":
+        """A copy with top-level fields replaced (None values ignored), validated again."""
+        data = self.model_dump()
+        for key, value in changes.items():
+            if value is not None:
+                data[key] = value
+        return parse_scenario(data, "options")
+
+
+def builtin_names() -> tuple[str, ...]:
+    return tuple(sorted(p.stem for p in resources.files("skyherd").joinpath("scenarios").iterdir()
+                        if p.name.endswith(".toml")))
+
+
+def _format_errors(err: ValidationError, source: str) -> str:
+    lines = []
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"] if not (isinstance(p, str) and p in ("sinusoid", "waypoints")))
+        msg = e["msg"].removeprefix("Value error, ")
+        got = e.get("input")
+        shown = "" if isinstance(got, dict) or e["type"] == "missing" else f" (got {got!r})"
+        lines.append(f"{source}: {loc or '<top level>'}: {msg}{shown}")
+    return "\n".join(lines)
+
+
+def parse_scenario(data: dict[str, Any], source: str = "scenario") -> Scenario:
+    """Validate a scenario given as a dictionary; raises ScenarioError naming each bad field."""
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as err:
+        raise ScenarioError(_format_errors(err, source)) from None
+
+
+def load_scenario(spec: str | Path) -> Scenario:
+    """A built-in scenario by name (``sinusoid``, ``waypoints``, ...) or a TOML file by path."""
+    path = Path(spec)
+    if not path.suffix and str(spec) in builtin_names():
+        text = resources.files("skyherd").joinpath("scenarios", f"{spec}.toml").read_text()
+        source = f"built-in scenario {spec!r}"
+    elif path.is_file():
+        text = path.read_text()
+        source = str(path)
+    else:
+        raise ScenarioError(
+            f"no scenario {str(spec)!r}: not a file, and not one of the built-ins ({', '.join(builtin_names())})"
+        )
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(f"{source}: not valid TOML: {err}") from None
+    return parse_scenario(data, source)

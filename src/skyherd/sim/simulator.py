@@ -1,0 +1,179 @@
+"""The simulator: the roles of Fig. 1(b) wired together on one fixed time step.
+
+Each step: the world offers an observation, the aerial robot estimates a, reads a_des(t), computes a_dot
+(Eq. 20) and publishes one broadcast; every ground robot evaluates its own law from its own pose and that
+broadcast (one vectorised call for the whole team); the world integrates the wheel speeds, and the aerial
+robot flies towards the team's mean.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from skyherd.abstraction.phi import abstract_state
+from skyherd.aerial.broadcast import Broadcast
+from skyherd.aerial.controller import AbstractController
+from skyherd.aerial.estimator import Estimator, Observation, TruthEstimator, make_estimator
+from skyherd.aerial.flight import AerialRobot
+from skyherd.aerial.trajectory import Trajectory
+from skyherd.ground.controller import ground_command
+from skyherd.ground.robot import DiffDrive
+from skyherd.sim import metrics
+from skyherd.sim.scenario import Scenario
+from skyherd.transport.inprocess import InProcessBus
+from skyherd.world import make_world
+
+Array = NDArray[np.float64]
+
+
+def initial_poses(scenario: Scenario, rng: np.random.Generator) -> Array:
+    """(N, 3) start poses: a jittered grid (Fig. 4(a)) or uniform in a square, headings as configured."""
+    n, st = scenario.robots, scenario.start
+    if st.kind == "grid":
+        side = int(np.ceil(np.sqrt(n)))
+        idx = np.arange(n)
+        xy = np.column_stack([idx % side, idx // side]).astype(float)
+        xy -= xy.mean(axis=0)
+        xy *= st.spacing
+        xy += rng.uniform(-st.jitter, st.jitter, size=xy.shape)
+    else:
+        width = st.spacing * np.sqrt(n)
+        xy = rng.uniform(-width / 2, width / 2, size=(n, 2))
+    xy += np.asarray(st.center)
+    heading = rng.uniform(-np.pi, np.pi, n) if st.heading == "random" else np.full(n, float(st.heading))
+    return np.column_stack([xy, heading])
+
+
+@dataclass
+class RunResult:
+    """Everything a run produced: recorded arrays (see ``ARRAYS``) and the summary."""
+
+    scenario: Scenario
+    robot: DiffDrive
+    arrays: dict[str, Array]
+    summary: dict[str, Any]
+    windows: list[tuple[float, float]] = field(default_factory=list)
+
+
+BLOCK = 16384
+"""Robots per block in a step: large enough to amortise numpy's call overhead, small enough for cache."""
+
+ARRAYS = ("t", "q", "pose", "a", "a_des", "a_est", "a_dot_cmd", "u_tilde", "u_hat", "aerial", "wheels", "n_seen")
+
+
+class Simulation:
+    """One run of a scenario on the kinematic world. ``step()`` advances one dt; ``run()`` all of it."""
+
+    def __init__(self, scenario: Scenario, estimator: Estimator | None = None, record_every: int = 1) -> None:
+        if record_every < 1:
+            raise ValueError("record_every must be at least 1")
+        self.scenario = scenario
+        self.robot = scenario.robot.build()
+        self.trajectory: Trajectory = scenario.trajectory.build()
+        self.controller = AbstractController(scenario.controller.build(self.robot))
+        self.law = scenario.controller.law
+        rng = np.random.default_rng(scenario.seed)
+        self.world = make_world(scenario, initial_poses(scenario, rng), self.robot)
+        self.aerial = AerialRobot(scenario.aerial.build())
+        self.estimator: Estimator = estimator or make_estimator(scenario.estimator)
+        self.truth = TruthEstimator()
+        self.bus = InProcessBus()
+        self.record_every = record_every
+        self.k = 0
+        self.t = 0.0
+
+    def step(self, record: bool = True) -> dict[str, Any] | None:
+        """One control period. With ``record``, returns what was observed, decided and broadcast in it."""
+        q = self.world.q
+        obs = Observation(self.t, q, self.aerial.position)
+        est = self.estimator.estimate(obs)
+        a_des, a_dot_des = self.trajectory(self.t)
+        a_b, a_dot = self.controller.command(est.a, a_des, a_dot_des)
+        self.bus.publish(Broadcast(stamp=self.t, a=a_b, a_dot=a_dot, seq=self.k))
+        msg = self.bus.latest()
+        out = None
+        if record:
+            out = {
+                "t": self.t, "q": q.copy(), "pose": self.world.poses(), "a": self.truth.estimate(obs).a,
+                "a_des": a_des, "a_est": msg.a, "a_dot_cmd": msg.a_dot, "aerial": self.aerial.position.copy(),
+                "n_seen": est.n_seen, "u_tilde": np.empty((self.world.n, 2)), "u_hat": np.zeros((self.world.n, 2)),
+                "wheels": np.empty((self.world.n, 2)),
+            }
+        self._drive(msg, out)
+        self.aerial.step(est.a[:2], self.scenario.dt)
+        self.k += 1
+        self.t = self.k * self.scenario.dt
+        return out
+
+    def _drive(self, msg: Broadcast, rec: dict[str, Any] | None) -> None:
+        """Every ground robot's law and the world's step, block by block.
+
+        A robot's command depends only on its own state and the broadcast, so blocks are independent; blocks
+        of ``BLOCK`` robots keep the per-robot arithmetic in cache.
+        """
+        world, n = self.world, self.world.n
+        for start in range(0, n, BLOCK):
+            rows = slice(start, min(start + BLOCK, n))
+            cmd = ground_command(world.q[rows], world.heading[rows], msg, self.robot, self.law)
+            if rec is not None:
+                rec["u_tilde"][rows] = cmd.u_tilde
+                rec["u_hat"][rows] = cmd.u_hat
+                rec["wheels"][rows, 0], rec["wheels"][rows, 1] = cmd.left, cmd.right
+            world.step(cmd.left, cmd.right, self.scenario.dt, rows)
+
+    def run(self, progress: Callable[[int], None] | None = None) -> RunResult:
+        """Run the whole scenario, recording every ``record_every``-th step."""
+        sc = self.scenario
+        steps = sc.steps
+        n_rec = (steps + self.record_every - 1) // self.record_every
+        rec: dict[str, list[Any]] = {k: [] for k in ARRAYS}
+        t_all = np.empty(steps)
+        a_all = np.empty((steps, 5))
+        des_all = np.empty((steps, 5))
+        eps2 = 2 * self.robot.epsilon
+        min_sep, collisions = np.inf, 0
+        wall0 = time.perf_counter()
+        for k in range(steps):
+            out = self.step()
+            t_all[k], a_all[k], des_all[k] = out["t"], out["a"], out["a_des"]
+            nn = metrics.nearest_neighbour_distances(out["q"])
+            min_sep = min(min_sep, float(nn.min()))
+            collisions += int(np.count_nonzero(nn < eps2))
+            if k % self.record_every == 0:
+                for key in ARRAYS:
+                    rec[key].append(out[key])
+            if progress is not None:
+                progress(1)
+        wall = time.perf_counter() - wall0
+        arrays = {k: np.asarray(v) for k, v in rec.items()}
+        assert arrays["t"].shape[0] == n_rec
+        sq = metrics.squared_errors(a_all, des_all)
+        windows = metrics.windows_after_settling(self.trajectory.segments(sc.duration), sc.metrics.settle)
+        summary = {
+            "scenario": sc.name,
+            "N": sc.robots,
+            "seed": sc.seed,
+            "dt": sc.dt,
+            "steps": steps,
+            "duration": sc.duration,
+            "epsilon": self.robot.epsilon,
+            "delta": sc.delta,
+            "v_min": self.robot.v_min,
+            "controller": sc.controller.form,
+            "law": sc.controller.law,
+            "estimator": sc.estimator,
+            "mse": metrics.mse(t_all, sq, windows),
+            "window": [windows[0][0], windows[-1][1]] if windows else None,
+            "windows": [list(w) for w in windows],
+            "mse_whole_run": metrics.mse(t_all, sq, None),
+            "min_separation": min_sep,
+            "collisions": collisions,
+            "broadcast_bytes": self.bus.bytes_sent // max(self.bus.sent, 1),
+            "wall_time": wall,
+        }
+        return RunResult(sc, self.robot, arrays, summary, windows)
