@@ -35,9 +35,10 @@ def team_statistics(q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float
     """
     q = _as_points(q)
     n = q.shape[0]
-    mu = q.sum(axis=0) / n
-    d = q - mu
-    sigma = (d.T @ d) / (n - 1)
+    with np.errstate(invalid="ignore", over="ignore"):
+        mu = q.sum(axis=0) / n
+        d = q - mu
+        sigma = (d.T @ d) / (n - 1)
     _check_statistics(q, mu, sigma)
     return mu, sigma
 

@@ -5,6 +5,7 @@ A malformed file is reported as ``<file>: <field>: <problem>`` for every bad fie
 
 from __future__ import annotations
 
+import math
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -27,13 +28,27 @@ class _Strict(BaseModel):
 
 
 class StartConfig(_Strict):
-    """Initial poses: a jittered grid (Fig. 4(a)) or uniform random in a box; headings uniform random."""
+    """Initial poses: a jittered grid (Fig. 4(a)), uniform random in a square, or explicit ``poses``
+    (x, y, heading of each axle centre, one row a robot); random headings unless ``heading`` is a number."""
 
-    kind: Literal["grid", "random"] = "grid"
+    kind: Literal["grid", "random", "poses"] = "grid"
     spacing: Positive = 1.0
     jitter: NonNegative = 0.05
     center: tuple[float, float] = (0.0, 0.0)
     heading: float | Literal["random"] = "random"
+    poses: list[tuple[float, float, float]] | None = None
+
+    @model_validator(mode="after")
+    def _poses(self) -> "StartConfig":
+        if self.kind == "poses":
+            if not self.poses:
+                raise ValueError("kind = 'poses' needs a list `poses` of [x, y, heading] rows")
+            bad = [i for i, p in enumerate(self.poses) if not all(math.isfinite(v) for v in p)]
+            if bad:
+                raise ValueError(f"poses of robots {bad} are not finite numbers (NaN or infinite)")
+        elif self.poses is not None:
+            raise ValueError(f"`poses` is only read with kind = 'poses' (kind is {self.kind!r})")
+        return self
 
 
 class RobotConfig(_Strict):
@@ -129,7 +144,7 @@ class Scenario(_Strict):
     """A complete, validated run description."""
 
     name: str = "custom"
-    robots: Annotated[int, Field(ge=3)] = 25
+    robots: int = 25
     duration: Positive = 200.0
     dt: Positive = 0.02
     seed: Annotated[int, Field(ge=0)] = 0
@@ -145,10 +160,23 @@ class Scenario(_Strict):
     aerial: AerialSection = AerialSection()
     metrics: MetricsSection = MetricsSection()
 
+    @field_validator("robots")
+    @classmethod
+    def _enough_robots(cls, n: int) -> int:
+        if n < 3:
+            raise ValueError(
+                f"at least 3 robots are needed, got {n}: fewer always lie on a line, and the ellipse needs width"
+            )
+        return n
+
     @model_validator(mode="after")
     def _steps(self) -> "Scenario":
         if self.dt > self.duration:
             raise ValueError(f"dt ({self.dt}) is longer than the run ({self.duration})")
+        if self.start.kind == "poses" and len(self.start.poses or []) != self.robots:
+            raise ValueError(
+                f"start.poses lists {len(self.start.poses or [])} robots but robots = {self.robots}"
+            )
         return self
 
     @property

@@ -34,6 +34,8 @@ Array = NDArray[np.float64]
 def initial_poses(scenario: Scenario, rng: np.random.Generator) -> Array:
     """(N, 3) start poses: a jittered grid (Fig. 4(a)) or uniform in a square, headings as configured."""
     n, st = scenario.robots, scenario.start
+    if st.kind == "poses":
+        return np.array(st.poses, dtype=float)
     if st.kind == "grid":
         side = int(np.ceil(np.sqrt(n)))
         idx = np.arange(n)

@@ -1,0 +1,112 @@
+"""The aerial robot's abstract controller (Eq. 20), its covariance form, and the speed bound."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from conftest import random_team
+from skyherd.abstraction import abstract_state, to_covariance, velocity_field
+from skyherd.abstraction.ellipse import abstract_error
+from skyherd.abstraction.field import sigma_dot
+from skyherd.aerial.controller import AbstractController, ControllerConfig, fastest_robot_speed
+from skyherd.aerial.broadcast import SIZE, Broadcast, MessageError
+from skyherd.errors import ShapeCommandError
+
+seeds = st.integers(min_value=0, max_value=2**32 - 1)
+
+
+def test_eq20_without_limit_is_feedforward_plus_proportional() -> None:
+    ctl = AbstractController(ControllerConfig(k_mu=1.5, k_theta=0.7, k_s=2.0))
+    a = np.array([0.0, 0.0, 0.1, 2.0, 1.0])
+    a_des = np.array([1.0, -1.0, 0.3, 1.5, 0.8])
+    ff = np.array([0.1, 0.0, 0.05, 0.0, 0.01])
+    _, a_dot = ctl.command(a, a_des, ff)
+    np.testing.assert_allclose(a_dot, ff + np.array([1.5, 1.5, 0.7, 2.0, 2.0]) * (a_des - a))
+
+
+def test_targets_with_s1_below_s2_are_commanded_as_the_same_ellipse() -> None:
+    ctl = AbstractController()
+    a = np.array([0.0, 0.0, 0.5, 1.0, 0.5])
+    a_des = np.array([0.0, 0.0, -0.5 + np.pi / 2, 0.5, 1.0])  # == (-0.5 + pi/2 - pi/2, 1, 0.5) ... swapped
+    _, a_dot = ctl.command(a, a_des, np.zeros(5))
+    err = abstract_error(a, a_des)
+    assert abs(err[2]) <= np.pi / 4
+    np.testing.assert_allclose(a_dot, -ctl.config.gains * err)
+
+
+@given(seed=seeds)
+def test_covariance_form_reproduces_commanded_sigma_dot(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    a = abstract_state(random_team(rng, 10))
+    a_des = np.array([*rng.normal(size=2), rng.uniform(-3, 3), *rng.uniform(0.2, 3, size=2)])
+    ff = rng.normal(size=5) * 0.1
+    cfg = ControllerConfig(form="covariance", k_mu=1.0, k_s=0.8)
+    a_b, a_dot = AbstractController(cfg).command(a, a_des, ff)
+    expected = sigma_dot(a_des, ff) + 0.8 * (to_covariance(a_des)[1] - to_covariance(a)[1])
+    np.testing.assert_allclose(sigma_dot(a_b, a_dot), expected, atol=1e-9)
+    np.testing.assert_allclose(a_dot[:2], ff[:2] + (a_des[:2] - a[:2]), atol=1e-12)
+
+
+def test_covariance_form_on_an_exact_circle_is_finite() -> None:
+    a = np.array([0.0, 0.0, 0.0, 1.0, 1.0])
+    a_des = np.array([0.0, 0.0, np.pi / 4, 2.0, 0.5])
+    a_b, a_dot = AbstractController(ControllerConfig(form="covariance")).command(a, a_des, np.zeros(5))
+    assert np.all(np.isfinite(a_dot))
+    expected = 2.0 * (to_covariance(a_des)[1] - np.eye(2))
+    np.testing.assert_allclose(sigma_dot(a_b, a_dot), expected, atol=1e-12)
+
+
+@given(seed=seeds, n=st.integers(3, 300))
+def test_speed_bound_holds_for_robots_inside_the_extent(seed: int, n: int) -> None:
+    rng = np.random.default_rng(seed)
+    q = random_team(rng, n)
+    a = abstract_state(q)
+    a_dot = rng.normal(size=5)
+    c, s = np.cos(a[2]), np.sin(a[2])
+    body = (q - a[:2]) @ np.array([[c, -s], [s, c]])
+    k = 2.5
+    inside = (body[:, 0] ** 2 / a[3] + body[:, 1] ** 2 / a[4]) <= k**2
+    speeds = np.linalg.norm(velocity_field(q, a, a_dot), axis=1)
+    assert speeds[inside].max(initial=0.0) <= fastest_robot_speed(a, a_dot, k) + 1e-12
+
+
+def test_speed_limit_scales_the_whole_command() -> None:
+    cfg = ControllerConfig(speed_limit=0.2)
+    a = np.array([0.0, 0.0, 0.0, 1.0, 0.5])
+    a_des = np.array([5.0, 5.0, 1.0, 3.0, 0.2])
+    _, limited = AbstractController(cfg).command(a, a_des, np.zeros(5))
+    _, free = AbstractController(ControllerConfig()).command(a, a_des, np.zeros(5))
+    assert fastest_robot_speed(a, limited, cfg.extent_sigmas) == pytest.approx(0.2)
+    ratio = limited / free
+    np.testing.assert_allclose(ratio, ratio[0])
+
+
+@pytest.mark.parametrize("s1, s2", [(0.0, 1.0), (1.0, -0.5), (-1.0, -1.0)])
+def test_impossible_shape_commands_are_rejected(s1: float, s2: float) -> None:
+    with pytest.raises(ShapeCommandError, match="positive"):
+        AbstractController().command(np.array([0, 0, 0, 1.0, 0.5]), np.array([0, 0, 0, s1, s2]), np.zeros(5))
+
+
+def test_broadcast_round_trip_and_constant_size(rng: np.random.Generator) -> None:
+    msg = Broadcast(stamp=12.5, a=rng.normal(size=5), a_dot=rng.normal(size=5), seq=77)
+    data = msg.to_bytes()
+    assert len(data) == SIZE == 104
+    back = Broadcast.from_bytes(data)
+    assert back.seq == 77 and back.stamp == 12.5
+    np.testing.assert_array_equal(back.a, msg.a)
+    np.testing.assert_array_equal(back.a_dot, msg.a_dot)
+
+
+@pytest.mark.parametrize("mutate, match", [
+    (lambda b: b[:-1], "104 bytes"),
+    (lambda b: b"XXXX" + b[4:], "magic"),
+    (lambda b: b[:4] + (9).to_bytes(2, "little") + b[6:], "version"),
+    (lambda b: b[:24] + np.array([np.nan]).tobytes() + b[32:], "non-finite"),
+])
+def test_malformed_broadcasts_are_rejected(mutate, match) -> None:
+    data = Broadcast(stamp=0.0, a=np.ones(5), a_dot=np.zeros(5)).to_bytes()
+    with pytest.raises(MessageError, match=match):
+        Broadcast.from_bytes(mutate(data))
