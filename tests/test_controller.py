@@ -19,7 +19,7 @@ seeds = st.integers(min_value=0, max_value=2**32 - 1)
 
 
 def test_eq20_without_limit_is_feedforward_plus_proportional() -> None:
-    ctl = AbstractController(ControllerConfig(k_mu=1.5, k_theta=0.7, k_s=2.0))
+    ctl = AbstractController(ControllerConfig(k_mu=1.5, k_theta=0.7, k_s=2.0, form="abstract"))
     a = np.array([0.0, 0.0, 0.1, 2.0, 1.0])
     a_des = np.array([1.0, -1.0, 0.3, 1.5, 0.8])
     ff = np.array([0.1, 0.0, 0.05, 0.0, 0.01])
@@ -28,7 +28,7 @@ def test_eq20_without_limit_is_feedforward_plus_proportional() -> None:
 
 
 def test_targets_with_s1_below_s2_are_commanded_as_the_same_ellipse() -> None:
-    ctl = AbstractController()
+    ctl = AbstractController(ControllerConfig(form="abstract"))
     a = np.array([0.0, 0.0, 0.5, 1.0, 0.5])
     a_des = np.array([0.0, 0.0, -0.5 + np.pi / 2, 0.5, 1.0])  # == (-0.5 + pi/2 - pi/2, 1, 0.5) ... swapped
     _, a_dot = ctl.command(a, a_des, np.zeros(5))

@@ -38,7 +38,7 @@ class ControllerConfig:
     k_mu: float = 2.0
     k_theta: float = 2.0
     k_s: float = 2.0
-    form: ControllerForm = "abstract"
+    form: ControllerForm = "covariance"
     speed_limit: float | None = None
     extent_sigmas: float = 2.5
 

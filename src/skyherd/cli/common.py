@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import sys
 from contextlib import contextmanager
-from typing import Iterator, Callable
+from typing import Callable, Iterator
 
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-console = Console(stderr=False)
+console = Console(width=None if sys.stdout.isatty() else 140)
+"""Tables and results go to stdout; when it is not a terminal, tables are laid out 140 columns wide."""
 
 
 @contextmanager

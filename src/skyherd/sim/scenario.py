@@ -18,6 +18,7 @@ from skyherd.aerial.flight import FlightConfig
 from skyherd.aerial.trajectory import Sinusoid, Trajectory, Waypoints
 from skyherd.errors import ScenarioError
 from skyherd.ground.robot import DiffDrive
+from skyherd.world.physics.scarab import ScarabBody
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
@@ -74,7 +75,7 @@ class ControllerSection(_Strict):
     k_mu: Positive = 2.0
     k_theta: Positive = 2.0
     k_s: Positive = 2.0
-    form: Literal["abstract", "covariance"] = "abstract"
+    form: Literal["abstract", "covariance"] = "covariance"
     law: Literal["lyapunov", "eq11"] = "lyapunov"
     speed_limit: Positive | Literal["auto"] | None = "auto"
     extent_sigmas: Positive = 2.5
@@ -140,6 +141,33 @@ class MetricsSection(_Strict):
     """Seconds excluded at the start of every constant way-point (or of a continuous trajectory)."""
 
 
+_BODY = ScarabBody()
+
+
+class PhysicsSection(_Strict):
+    """The SCARAB body and floor of the ``mujoco`` backend (``skyherd.world.physics.scarab.ScarabBody``;
+    lengths m, masses kg, torques N m, the timestep s). Ignored by the kinematic backend."""
+
+    timestep: Positive = _BODY.timestep
+    floor_friction: Positive = _BODY.floor_friction
+    motor_gain: Positive = _BODY.motor_gain
+    torque_max: Positive = _BODY.torque_max
+    length: Positive = _BODY.length
+    width: Positive = _BODY.width
+    height: Positive = _BODY.height
+    clearance: Positive = _BODY.clearance
+    wheel_radius: Positive = _BODY.wheel_radius
+    wheel_width: Positive = _BODY.wheel_width
+    chassis_mass: Positive = _BODY.chassis_mass
+    battery_mass: Positive = _BODY.battery_mass
+    battery_x: float = _BODY.battery_x
+    wheel_mass: Positive = _BODY.wheel_mass
+    caster_x: float = _BODY.caster_x
+
+    def build(self) -> ScarabBody:
+        return ScarabBody(**self.model_dump())
+
+
 class Scenario(_Strict):
     """A complete, validated run description."""
 
@@ -151,7 +179,7 @@ class Scenario(_Strict):
     delta: NonNegative = 0.05
     estimator: Literal["truth"] = "truth"
     """How the aerial robot estimates a (see ``skyherd.aerial.estimator.make_estimator``)."""
-    backend: Literal["kinematic"] = "kinematic"
+    backend: Literal["kinematic", "mujoco"] = "kinematic"
     """Which world simulates the robots (see ``skyherd.world.make_world``)."""
     start: StartConfig = StartConfig()
     robot: RobotConfig = RobotConfig()
@@ -159,6 +187,22 @@ class Scenario(_Strict):
     trajectory: Annotated[Union[SinusoidSection, WaypointsSection], Field(discriminator="kind")]
     aerial: AerialSection = AerialSection()
     metrics: MetricsSection = MetricsSection()
+    physics: PhysicsSection = PhysicsSection()
+
+    @model_validator(mode="after")
+    def _physical_body(self) -> "Scenario":
+        """With the mujoco backend, the SCARAB body must be buildable and dt a whole number of timesteps."""
+        if self.backend != "mujoco":
+            return self
+        try:
+            self.physics.build().validate(self.robot.build())
+        except ScenarioError as err:
+            raise ValueError(str(err)) from None
+        k = self.dt / self.physics.timestep
+        if abs(k - round(k)) > 1e-6 * max(k, 1.0) or round(k) < 1:
+            raise ValueError(f"physics.timestep ({self.physics.timestep} s) must divide dt ({self.dt} s) "
+                             "into a whole number of physics steps")
+        return self
 
     @field_validator("robots")
     @classmethod

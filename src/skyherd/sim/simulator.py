@@ -108,6 +108,8 @@ class Simulation:
             }
         self._drive(msg, out)
         self.aerial.step(est.a[:2], self.scenario.dt)
+        if hasattr(self.world, "set_aerial"):  # a physics world carries the aerial robot as a mocap body
+            self.world.set_aerial(self.aerial.position)
         self.k += 1
         self.t = self.k * self.scenario.dt
         return out
@@ -175,6 +177,11 @@ class Simulation:
             "mse_whole_run": metrics.mse(t_all, sq, None),
             "min_separation": min_sep,
             "collisions": collisions,
+            "backend": sc.backend,
+            # robot-robot contacts the physics detected: (control period, robot pair) touching; None when the
+            # world has no physics (kinematic)
+            "contacts": getattr(self.world, "contacts", None),
+            "contact_pairs": len(self.world.contact_pairs) if hasattr(self.world, "contact_pairs") else None,
             "broadcast_bytes": self.bus.bytes_sent // max(self.bus.sent, 1),
             "wall_time": wall,
         }

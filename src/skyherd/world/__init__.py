@@ -16,12 +16,21 @@ from skyherd.world.kinematic import KinematicWorld
 
 if TYPE_CHECKING:
     from skyherd.sim.scenario import Scenario
+    from skyherd.world.physics import MujocoWorld
 
 
-def make_world(scenario: "Scenario", pose: NDArray[np.float64], robot: DiffDrive) -> KinematicWorld:
-    """The world backend the scenario names, started at ``pose`` (N, 3)."""
+def make_world(scenario: "Scenario", pose: NDArray[np.float64], robot: DiffDrive) -> "KinematicWorld | MujocoWorld":
+    """The world backend the scenario names, started at ``pose`` (N, 3).
+
+    ``mujoco``: SCARAB rigid bodies in MuJoCo (``skyherd.world.physics``), the aerial robot's mocap body
+    starting at ``scenario.aerial.start``.
+    """
     if scenario.backend == "kinematic":
         return KinematicWorld(pose, robot)
+    if scenario.backend == "mujoco":
+        from skyherd.world.physics import MujocoWorld
+
+        return MujocoWorld(pose, robot, scenario.physics.build(), aerial=scenario.aerial.start)
     raise ValueError(f"unknown world backend {scenario.backend!r}")
 
 

@@ -1,0 +1,281 @@
+"""The Zenoh transport of the multi-process runtime: session configuration, keys, and typed inboxes.
+
+Every process is a Zenoh *peer* (no router). The default configuration stays on this machine: explicit
+``tcp/127.0.0.1`` endpoints, multicast and gossip scouting off, so nothing is announced on any network.
+The world listens on one port and the aerial robot on another; robots connect to both, the aerial robot
+connects to the world. A robot never talks to another robot (Section IV: no inter-robot messages).
+
+Keys (``<team>`` defaults to ``skyherd``):
+
+==================================  ==============  =====================================
+key                                  from -> to      payload
+==================================  ==============  =====================================
+``<team>/broadcast``                 aerial -> all   ``Broadcast`` (104 bytes, any N)
+``<team>/aerial/obs``                world -> aerial ``ObservationMsg``
+``<team>/aerial/state``              aerial -> world ``AerialState``
+``<team>/robot/<id>/pose``           world -> robot  ``Pose`` (own pose and neighbours)
+``<team>/robot/<id>/wheels``         robot -> world  ``Wheels``
+``0/<team>/robot_<id>/cmd_vel/...``  robot -> ROS 2  ``geometry_msgs/msg/Twist`` (CDR)
+``<team>/world/status``              world -> any    JSON progress (step, t, live robots)
+``<team>/control/<role>``            launcher -> p.  JSON control (``stop``)
+``<team>/alive/<role>[/<id>]``       liveliness      a process is up while its token exists
+==================================  ==============  =====================================
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Generic, TypeVar
+
+from skyherd.errors import SkyherdError
+
+T = TypeVar("T")
+
+
+class TransportError(SkyherdError):
+    """The Zenoh transport could not be set up (missing package, bad endpoint or configuration)."""
+
+
+def _zenoh() -> Any:
+    try:
+        import zenoh
+    except ImportError:  # pragma: no cover - depends on the install
+        raise TransportError("the multi-process runtime needs Zenoh: pip install 'skyherd[zenoh]'") from None
+    return zenoh
+
+
+@dataclass(frozen=True)
+class ZenohConfig:
+    """Where a process listens and whom it connects to; ``config_file`` (JSON5) overrides the rest."""
+
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    config_file: Path | None = None
+    retry_ms: int = 100
+
+    def __post_init__(self) -> None:
+        for ep in (*self.listen, *self.connect):
+            if "/" not in ep:
+                raise TransportError(f"a Zenoh endpoint looks like tcp/127.0.0.1:7447, got {ep!r}")
+
+    def build(self) -> Any:
+        zenoh = _zenoh()
+        if self.config_file is not None:
+            try:
+                return zenoh.Config.from_file(str(self.config_file))
+            except Exception as err:  # zenoh raises its own error type
+                raise TransportError(f"{self.config_file}: not a valid Zenoh configuration: {err}") from None
+        cfg = zenoh.Config()
+        settings = {
+            "mode": "peer",
+            "listen/endpoints": list(self.listen) or ["tcp/127.0.0.1:0"],
+            "connect/endpoints": list(self.connect),
+            "scouting/multicast/enabled": False,
+            "scouting/gossip/enabled": False,
+            "connect/retry/period_init_ms": self.retry_ms,
+            "connect/retry/period_max_ms": 1000,
+        }
+        try:
+            for key, value in settings.items():
+                cfg.insert_json5(key, json.dumps(value))
+        except Exception as err:
+            raise TransportError(f"bad Zenoh setting: {err}") from None
+        return cfg
+
+
+def loopback(port: int) -> str:
+    return f"tcp/127.0.0.1:{port}"
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nobody listens on right now."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass(frozen=True)
+class Keys:
+    """The key expressions of one team."""
+
+    team: str = "skyherd"
+
+    def __post_init__(self) -> None:
+        if not self.team or any(c in self.team for c in "/*$?#@ "):
+            raise TransportError(f"a team name is one key chunk without / * $ ? # @ or spaces, got {self.team!r}")
+
+    @property
+    def broadcast(self) -> str:
+        return f"{self.team}/broadcast"
+
+    @property
+    def obs(self) -> str:
+        return f"{self.team}/aerial/obs"
+
+    @property
+    def aerial_state(self) -> str:
+        return f"{self.team}/aerial/state"
+
+    def pose(self, robot: int | str) -> str:
+        return f"{self.team}/robot/{robot}/pose"
+
+    def wheels(self, robot: int | str) -> str:
+        return f"{self.team}/robot/{robot}/wheels"
+
+    @property
+    def status(self) -> str:
+        return f"{self.team}/world/status"
+
+    def control(self, role: str) -> str:
+        return f"{self.team}/control/{role}"
+
+    def alive(self, role: str, robot: int | None = None) -> str:
+        return f"{self.team}/alive/{role}" + ("" if robot is None else f"/{robot}")
+
+    @property
+    def alive_all(self) -> str:
+        return f"{self.team}/alive/**"
+
+
+@dataclass
+class Counters:
+    """What a process received and rejected, by key kind (thread-safe enough: single increments)."""
+
+    received: dict[str, int] = field(default_factory=dict)
+    rejected: dict[str, int] = field(default_factory=dict)
+    errors: list[str] = field(default_factory=list)
+
+    def count(self, table: dict[str, int], kind: str) -> None:
+        table[kind] = table.get(kind, 0) + 1
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"received": dict(self.received), "rejected": dict(self.rejected),
+                "rejected_total": sum(self.rejected.values()), "errors": self.errors[-5:]}
+
+
+class Inbox(Generic[T]):
+    """A subscriber whose samples are decoded on arrival; undecodable ones are counted, never raised.
+
+    ``decode`` turns payload bytes into a message or raises; ``on_message`` (optional) runs on Zenoh's
+    thread for each good message; good messages also go into a queue for the main loop.
+    """
+
+    def __init__(self, session: Any, key: str, kind: str, decode: Callable[[bytes], T], counters: Counters,
+                 on_message: Callable[[str, T], None] | None = None, keep: bool = True) -> None:
+        self.kind = kind
+        self.queue: "queue.Queue[tuple[str, T]]" = queue.Queue()
+        self._decode, self._counters, self._on, self._keep = decode, counters, on_message, keep
+        self._sub = session.declare_subscriber(key, self._callback)
+
+    def _callback(self, sample: Any) -> None:
+        try:
+            msg = self._decode(sample.payload.to_bytes())
+        except Exception as err:  # malformed or foreign: count and drop
+            self._counters.count(self._counters.rejected, self.kind)
+            if len(self._counters.errors) < 50:
+                self._counters.errors.append(f"{self.kind}: {err}")
+            return
+        self._counters.count(self._counters.received, self.kind)
+        key = str(sample.key_expr)
+        try:
+            if self._on is not None:
+                self._on(key, msg)
+        except Exception as err:  # a handler must never take the process down
+            self._counters.errors.append(f"{self.kind} handler: {err!r}")
+        if self._keep:
+            self.queue.put((key, msg))
+
+    def get(self, timeout: float | None) -> tuple[str, T] | None:
+        try:
+            return self.queue.get(timeout=timeout) if timeout is None or timeout > 0 else self.queue.get_nowait()
+        except queue.Empty:
+            return None
+
+    def undeclare(self) -> None:
+        try:
+            self._sub.undeclare()
+        except Exception:
+            pass
+
+
+class Liveliness:
+    """The set of live tokens under ``<team>/alive/**``, kept current from Zenoh's liveliness events."""
+
+    def __init__(self, session: Any, keys: Keys, on_change: Callable[[str, bool], None] | None = None) -> None:
+        zenoh = _zenoh()
+        self._alive: set[str] = set()
+        self._lock = threading.Lock()
+        self._changed = threading.Condition(self._lock)
+        self._on = on_change
+        self._put = zenoh.SampleKind.PUT
+        self._prefix = f"{keys.team}/alive/"
+        self._sub = session.liveliness().declare_subscriber(keys.alive_all, self._callback, history=True)
+
+    def _callback(self, sample: Any) -> None:
+        name = str(sample.key_expr).removeprefix(self._prefix)
+        up = sample.kind == self._put
+        with self._changed:
+            (self._alive.add if up else self._alive.discard)(name)
+            self._changed.notify_all()
+        if self._on is not None:
+            try:
+                self._on(name, up)
+            except Exception:
+                pass
+
+    def snapshot(self) -> set[str]:
+        with self._lock:
+            return set(self._alive)
+
+    def robots(self) -> set[int]:
+        out = set()
+        for name in self.snapshot():
+            if name.startswith("robot/"):
+                try:
+                    out.add(int(name.split("/")[1]))
+                except ValueError:
+                    pass
+        return out
+
+    def is_alive(self, name: str) -> bool:
+        with self._lock:
+            return name in self._alive
+
+    def wait_for(self, predicate: Callable[[set[str]], bool], timeout: float) -> bool:
+        with self._changed:
+            return self._changed.wait_for(lambda: predicate(self._alive), timeout=timeout)
+
+    def undeclare(self) -> None:
+        try:
+            self._sub.undeclare()
+        except Exception:
+            pass
+
+
+def open_session(config: ZenohConfig) -> Any:
+    """Open a Zenoh session, turning Zenoh's errors (port in use, bad endpoint) into a ``TransportError``."""
+    zenoh = _zenoh()
+    try:
+        return zenoh.open(config.build())
+    except TransportError:
+        raise
+    except Exception as err:
+        raise TransportError(f"could not open a Zenoh session ({', '.join(config.listen) or 'no listener'}): "
+                             f"{err}") from None
+
+
+def close_quietly(*things: Any) -> None:
+    """Undeclare / close in order, ignoring errors (used on the way out, also after a signal)."""
+    for thing in things:
+        if thing is None:
+            continue
+        try:
+            (thing.undeclare if hasattr(thing, "undeclare") else thing.close)()
+        except Exception:
+            pass

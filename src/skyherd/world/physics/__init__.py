@@ -1,0 +1,10 @@
+"""The physics world: SCARABs as differential-drive rigid bodies in MuJoCo (the ``mujoco`` backend).
+
+``scarab`` builds the MJCF of a team (``ScarabBody``, ``team_mjcf``); ``world`` runs it behind the world
+interface (``MujocoWorld``). Importing this package does not import MuJoCo; building a world does.
+"""
+
+from skyherd.world.physics.scarab import ModelError, ScarabBody, team_mjcf
+from skyherd.world.physics.world import MujocoWorld, PhysicsError
+
+__all__ = ["ModelError", "MujocoWorld", "PhysicsError", "ScarabBody", "team_mjcf"]
