@@ -50,7 +50,8 @@ def plot_team(result: RunResult, path: Path, snapshots: int = 6) -> Path:
     t = arr["t"]
     idx = snapshot_indices(t, result.windows, snapshots)
     snapshots = len(idx)
-    fig, ax = plt.subplots(figsize=(10, 6))
+    span = np.ptp(arr["q"].reshape(-1, 2), axis=0) + 4 * ELLIPSE_SIGMAS * np.sqrt(arr["a"][:, 3:].max())
+    fig, ax = plt.subplots(figsize=(10, float(np.clip(10 * span[1] / span[0], 3.0, 9.0)) + 1.0))
     colors = plt.cm.viridis(np.linspace(0, 0.9, snapshots))
     ax.plot(arr["a_des"][:, 0], arr["a_des"][:, 1], "--", color="0.5", lw=1, label=r"$\mu^{des}$")
     ax.plot(arr["a"][:, 0], arr["a"][:, 1], color="C0", lw=1, label=r"team mean $\mu$")
