@@ -34,6 +34,11 @@ GRAVITY = 9.81
 
 # collision bits: floor = 1, robot parts that can touch other robots = 4 (see ``team_mjcf``)
 _FLOOR_TYPE, _ROBOT_TYPE = 1, 4
+MARKERS = (0.04, 0.025, 0.09)
+"""The top markers the aerial camera looks for (visual only): centre and nose disc radii, nose distance (m)."""
+MARKER_HALF = 0.0005
+AERIAL_GROUP = 4
+"""Geom group of the aerial robot's own body, hidden from its camera (groups 3 and up are not drawn)."""
 
 
 class ModelError(ScenarioError):
@@ -156,6 +161,7 @@ def _robot_xml(i: int, x: float, y: float, yaw: float, body: ScarabBody, b: floa
     bat_half = (0.04, 0.5 * body.width - 0.02, 0.25 * (body.height - body.clearance))
     bat_z = body.clearance + bat_half[2]
     cr = body.caster_radius
+    top = body.height + MARKER_HALF
     qw, qz = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
     wheels = []
     for side, sign in (("l", 1.0), ("r", -1.0)):
@@ -172,18 +178,22 @@ def _robot_xml(i: int, x: float, y: float, yaw: float, body: ScarabBody, b: floa
         f'<geom class="ballast" size="{_f(bat_half[0])} {_f(bat_half[1])} {_f(bat_half[2])}" '
         f'pos="{_f(body.battery_x)} 0 {_f(bat_z)}" mass="{_f(body.battery_mass)}"/>'
         f'<geom class="caster" size="{_f(cr)}" pos="{_f(body.caster_x)} 0 {_f(cr)}" mass="0.01"/>'
+        f'<geom name="marker_c{i}" class="marker_c" pos="0 0 {_f(top)}"/>'
+        f'<geom name="marker_n{i}" class="marker_n" pos="{_f(MARKERS[2])} 0 {_f(top)}"/>'
         + "".join(wheels)
         + "</body>"
     )
 
 
 def team_mjcf(pose: ArrayLike, robot: DiffDrive, body: ScarabBody | None = None,
-              aerial: tuple[float, float, float] = (0.0, 0.0, 3.0), camera_fovy: float = 60.0,
-              image_size: tuple[int, int] = (640, 480)) -> str:
+              aerial: tuple[float, float, float] = (0.0, 0.0, 3.0),
+              image_size: tuple[int, int] = (640, 480), focal_px: float = 200.0) -> str:
     """The MJCF of N SCARABs at ``pose`` (N, 3: axle centre x, y and heading), a floor, and the aerial robot.
 
-    The aerial robot is a mocap body (moved kinematically, Eq. 4) carrying a camera ``down`` that looks
-    straight down, image x along world x. Collision filtering: the floor touches every robot geom; the
+    The aerial robot is a mocap body (moved kinematically, Eq. 4) carrying a pinhole camera ``down``
+    (``image_size`` pixels, focal length ``focal_px`` pixels) that looks straight down, image x along
+    world x and image rows along -y. Each robot carries two visual-only discs on its top, a red one
+    over the axle and a green one ahead of it (what the camera detects). Collision filtering: the floor touches every robot geom; the
     chassis and wheels of different robots touch each other (those contacts are the collisions); the
     caster touches only the floor; a robot's own parts never touch each other.
     """
@@ -205,7 +215,7 @@ def team_mjcf(pose: ArrayLike, robot: DiffDrive, body: ScarabBody | None = None,
   <default>
     <geom contype="{_ROBOT_TYPE}" conaffinity="{_FLOOR_TYPE | _ROBOT_TYPE}" condim="3"
           friction="{_f(body.floor_friction)} 0 0"/>
-    <default class="chassis"><geom type="box" rgba="0.85 0.45 0.1 1"/></default>
+    <default class="chassis"><geom type="box" rgba="0.42 0.47 0.55 1"/></default>
     <default class="ballast"><geom type="box" contype="0" conaffinity="0" group="3" rgba="0.2 0.2 0.2 1"/></default>
     <default class="caster"><geom type="sphere" contype="0" conaffinity="{_FLOOR_TYPE}" condim="1" priority="2"
       friction="{mu} 0 0" rgba="0.6 0.6 0.6 1"/></default>
@@ -213,15 +223,25 @@ def team_mjcf(pose: ArrayLike, robot: DiffDrive, body: ScarabBody | None = None,
       <joint type="hinge" axis="0 1 0" armature="1e-5" damping="0"/>
       <geom type="ellipsoid" rgba="0.1 0.1 0.1 1"/>
     </default>
+    <default class="marker_c"><geom type="cylinder" size="{MARKERS[0]} {MARKER_HALF}" contype="0" conaffinity="0"
+      mass="0" group="2" material="marker_c"/></default>
+    <default class="marker_n"><geom type="cylinder" size="{MARKERS[1]} {MARKER_HALF}" contype="0" conaffinity="0"
+      mass="0" group="2" material="marker_n"/></default>
     <default class="motor"><velocity kv="{_f(body.motor_gain)}" forcerange="{_f(-body.torque_max)} {_f(body.torque_max)}"/></default>
   </default>
+  <asset>
+    <material name="marker_c" rgba="1 0 0 1" emission="1" specular="0" shininess="0"/>
+    <material name="marker_n" rgba="0 1 0 1" emission="1" specular="0" shininess="0"/>
+  </asset>
   <worldbody>
-    <light pos="0 0 10" dir="0 0 -1" directional="true"/>
+    <light pos="0 0 10" dir="0 0 -1" directional="true" castshadow="false"/>
     <geom name="floor" type="plane" size="0 0 1" contype="{_FLOOR_TYPE}" conaffinity="0" priority="1"
-          friction="{_f(body.floor_friction)} 0 0" rgba="0.92 0.92 0.88 1"/>
+          friction="{_f(body.floor_friction)} 0 0" rgba="0.9 0.9 0.9 1"/>
     <body name="aerial" mocap="true" pos="{_f(ax)} {_f(ay)} {_f(az)}">
-      <geom type="box" size="0.15 0.15 0.03" contype="0" conaffinity="0" rgba="0.2 0.4 0.9 0.5"/>
-      <camera name="down" pos="0 0 -0.05" xyaxes="1 0 0 0 1 0" fovy="{_f(camera_fovy)}"/>
+      <geom type="box" size="0.15 0.15 0.03" contype="0" conaffinity="0" group="{AERIAL_GROUP}"
+            rgba="0.2 0.4 0.9 0.5"/>
+      <camera name="down" xyaxes="1 0 0 0 1 0" resolution="{image_size[0]} {image_size[1]}"
+              sensorsize="{image_size[0]} {image_size[1]}" focalpixel="{_f(focal_px)} {_f(focal_px)}"/>
     </body>
     {robots}
   </worldbody>

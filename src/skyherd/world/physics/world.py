@@ -17,7 +17,9 @@ pair) in which the pair touched at any substep, and ``contact_pairs`` the distin
 
 from __future__ import annotations
 
+import ctypes.util
 import math
+import os
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -36,11 +38,32 @@ class PhysicsError(SkyherdError):
     """The physics simulation went wrong (NaN, divergence, a tipped robot); the message says where."""
 
 
+def choose_gl() -> str:
+    """Set ``MUJOCO_GL`` for headless offscreen rendering, unless the user chose or there is a display.
+
+    MuJoCo reads the variable once, when it is first imported, so this runs before that: EGL if its library
+    is present, else OSMesa. Returns the value in force (empty: MuJoCo's default, GLFW).
+    """
+    if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+        for name, lib in (("egl", "EGL"), ("osmesa", "OSMesa")):
+            if ctypes.util.find_library(lib):
+                os.environ["MUJOCO_GL"] = name
+                break
+    return os.environ.get("MUJOCO_GL", "")
+
+
+choose_gl()
+
+
 def _mujoco():
     try:
         import mujoco
     except ImportError:  # pragma: no cover - depends on the installation
         raise SkyherdError("the mujoco backend needs the 'mujoco' package: pip install 'skyherd[physics]'") from None
+    except Exception as err:  # pragma: no cover - MuJoCo loads the OpenGL backend MUJOCO_GL names on import
+        raise SkyherdError(f"MuJoCo cannot be imported with MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r} "
+                           f"({type(err).__name__}: {err}): unset MUJOCO_GL or install that OpenGL "
+                           "library") from None
     return mujoco
 
 
