@@ -39,6 +39,8 @@ def rot_z(psi: float) -> Array:
 
 def rot_rpy(roll: float, pitch: float, yaw: float = 0.0) -> Array:
     """R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    if roll == 0.0 and pitch == 0.0:
+        return rot_z(yaw)
     cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
     rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
     ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
