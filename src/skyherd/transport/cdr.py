@@ -57,7 +57,9 @@ def decode_twist(data: bytes) -> tuple[tuple[float, float, float], tuple[float, 
     return (vals[0], vals[1], vals[2]), (vals[3], vals[4], vals[5])
 
 
-def ros_topic_key(topic: str, domain_id: int = 0, type_name: str = TWIST_TYPE, type_hash: str = TWIST_HASH) -> str:
+def ros_topic_key(
+    topic: str, domain_id: int = 0, type_name: str = TWIST_TYPE, type_hash: str = TWIST_HASH
+) -> str:
     """rmw_zenoh's key expression of a topic: ``0/ns/cmd_vel/geometry_msgs::msg::dds_::Twist_/RIHS01_...``."""
     if not topic.startswith("/"):
         raise ValueError(f"a ROS 2 topic name is fully qualified (starts with '/'), got {topic!r}")

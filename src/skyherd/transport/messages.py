@@ -29,7 +29,7 @@ offset    type    field
 0         4s      magic ``b"SKYW"``
 4         u16     version (1)
 6         u16     flags: 1 stopped (no fresh broadcast), 2 extrapolated, 4 leaving the team,
-                  8 computed on a broadcast's arrival (clock wall)
+                  8 the first command computed on a new broadcast (clock wall)
 8         f64     stamp of the pose it answers, s
 16        u64     step of the pose it answers
 24        u32     robot id
@@ -41,7 +41,7 @@ offset    type    field
 88        f64     sender's monotonic clock at publication, s (for latency on one machine)
 ========  ======  ==============================================================
 
-``Observation`` (world -> aerial: what the aerial robot's camera would see), 64 + 16 N bytes:
+``Observation`` (world -> aerial: what the aerial robot's sensors would see), 64 + 32 N bytes:
 
 ========  ======  ==============================================================
 0         4s      magic ``b"SKYO"``
@@ -54,6 +54,7 @@ offset    type    field
 32        3 f64   the aerial robot's last reported position (NaN before the first), m
 56        f64     reserved (0)
 64        N x 2   reference points, f64 (x, y)
+64 + 16N  N x 2   heading unit vectors, f64 (cos, sin)
 ========  ======  ==============================================================
 
 ``AerialState`` (aerial -> world: telemetry for recording, never read by robots), 128 bytes:
@@ -131,8 +132,18 @@ class Pose:
 
     def to_bytes(self) -> bytes:
         nb = np.ascontiguousarray(self.neighbours, dtype="<f8").reshape(-1, 2)
-        head = _POSE.pack(b"SKYP", VERSION, 0, self.stamp, self.step, self.robot, nb.shape[0],
-                          *np.asarray(self.q, float), *np.asarray(self.heading, float), self.bcast_seq)
+        head = _POSE.pack(
+            b"SKYP",
+            VERSION,
+            0,
+            self.stamp,
+            self.step,
+            self.robot,
+            nb.shape[0],
+            *np.asarray(self.q, float),
+            *np.asarray(self.heading, float),
+            self.bcast_seq,
+        )
         return head + nb.tobytes()
 
     @classmethod
@@ -140,7 +151,9 @@ class Pose:
         _header(data, b"SKYP", "pose", POSE_HEADER)
         _, _, _, stamp, step, robot, m, qx, qy, c, s, seq = _POSE.unpack_from(data)
         if len(data) != POSE_HEADER + 16 * m:
-            raise MessageError(f"a pose message with {m} neighbours is {POSE_HEADER + 16 * m} bytes, got {len(data)}")
+            raise MessageError(
+                f"a pose message with {m} neighbours is {POSE_HEADER + 16 * m} bytes, got {len(data)}"
+            )
         nb = np.frombuffer(data, dtype="<f8", offset=POSE_HEADER).reshape(m, 2).astype(float)
         q, h = np.array([qx, qy]), np.array([c, s])
         _finite("pose", stamp, q, h, nb)
@@ -169,20 +182,43 @@ class Wheels:
     sent_at: float = 0.0
 
     def to_bytes(self) -> bytes:
-        return _WHEELS.pack(b"SKYW", VERSION, self.flags, self.stamp, self.step, self.robot, 0, self.bcast_seq,
-                            self.left, self.right, *np.asarray(self.u_tilde, float),
-                            *np.asarray(self.u_hat, float), self.sent_at)
+        return _WHEELS.pack(
+            b"SKYW",
+            VERSION,
+            self.flags,
+            self.stamp,
+            self.step,
+            self.robot,
+            0,
+            self.bcast_seq,
+            self.left,
+            self.right,
+            *np.asarray(self.u_tilde, float),
+            *np.asarray(self.u_hat, float),
+            self.sent_at,
+        )
 
     @classmethod
     def from_bytes(cls, data: bytes) -> "Wheels":
         _header(data, b"SKYW", "wheels", WHEELS_SIZE)
         if len(data) != WHEELS_SIZE:
             raise MessageError(f"a wheels message is {WHEELS_SIZE} bytes, got {len(data)}")
-        (_, _, flags, stamp, step, robot, _, seq, left, right,
-         utx, uty, uhx, uhy, sent_at) = _WHEELS.unpack(data)
+        (_, _, flags, stamp, step, robot, _, seq, left, right, utx, uty, uhx, uhy, sent_at) = _WHEELS.unpack(
+            data
+        )
         _finite("wheels", stamp, left, right, utx, uty, uhx, uhy, sent_at)
-        return cls(stamp=stamp, step=step, robot=robot, left=left, right=right, u_tilde=np.array([utx, uty]),
-                   u_hat=np.array([uhx, uhy]), bcast_seq=seq, flags=flags, sent_at=sent_at)
+        return cls(
+            stamp=stamp,
+            step=step,
+            robot=robot,
+            left=left,
+            right=right,
+            u_tilde=np.array([utx, uty]),
+            u_hat=np.array([uhx, uhy]),
+            bcast_seq=seq,
+            flags=flags,
+            sent_at=sent_at,
+        )
 
 
 _OBS = struct.Struct("<4sHHdQII3dd")
@@ -196,22 +232,42 @@ class ObservationMsg:
     stamp: float
     step: int
     q: Array
+    heading: Array
     aerial: Array = field(default_factory=lambda: np.full(3, np.nan))
 
     def to_bytes(self) -> bytes:
         q = np.ascontiguousarray(self.q, dtype="<f8").reshape(-1, 2)
-        return _OBS.pack(b"SKYO", VERSION, 0, self.stamp, self.step, q.shape[0], 0,
-                         *np.asarray(self.aerial, float), 0.0) + q.tobytes()
+        h = np.ascontiguousarray(self.heading, dtype="<f8").reshape(-1, 2)
+        if h.shape != q.shape:
+            raise MessageError(f"observation: {q.shape[0]} reference points but {h.shape[0]} headings")
+        return (
+            _OBS.pack(
+                b"SKYO",
+                VERSION,
+                0,
+                self.stamp,
+                self.step,
+                q.shape[0],
+                0,
+                *np.asarray(self.aerial, float),
+                0.0,
+            )
+            + q.tobytes()
+            + h.tobytes()
+        )
 
     @classmethod
     def from_bytes(cls, data: bytes) -> "ObservationMsg":
         _header(data, b"SKYO", "observation", OBS_HEADER)
         _, _, _, stamp, step, n, _, ax, ay, az, _ = _OBS.unpack_from(data)
-        if len(data) != OBS_HEADER + 16 * n:
-            raise MessageError(f"an observation of {n} robots is {OBS_HEADER + 16 * n} bytes, got {len(data)}")
-        q = np.frombuffer(data, dtype="<f8", offset=OBS_HEADER).reshape(n, 2).astype(float)
-        _finite("observation", stamp, q)
-        return cls(stamp=stamp, step=step, q=q, aerial=np.array([ax, ay, az]))
+        if len(data) != OBS_HEADER + 32 * n:
+            raise MessageError(
+                f"an observation of {n} robots is {OBS_HEADER + 32 * n} bytes, got {len(data)}"
+            )
+        body = np.frombuffer(data, dtype="<f8", offset=OBS_HEADER).astype(float)
+        q, h = body[: 2 * n].reshape(n, 2), body[2 * n :].reshape(n, 2)
+        _finite("observation", stamp, q, h)
+        return cls(stamp=stamp, step=step, q=q, heading=h, aerial=np.array([ax, ay, az]))
 
 
 _AERIAL = struct.Struct("<4sHHdQII3d5dd3d")
@@ -231,9 +287,21 @@ class AerialState:
     flags: int = 0
 
     def to_bytes(self) -> bytes:
-        return _AERIAL.pack(b"SKYA", VERSION, self.flags, self.stamp, self.seq, self.n_seen, 0,
-                            *np.asarray(self.position, float), *np.asarray(self.a_des, float), self.sent_at,
-                            0.0, 0.0, 0.0)
+        return _AERIAL.pack(
+            b"SKYA",
+            VERSION,
+            self.flags,
+            self.stamp,
+            self.seq,
+            self.n_seen,
+            0,
+            *np.asarray(self.position, float),
+            *np.asarray(self.a_des, float),
+            self.sent_at,
+            0.0,
+            0.0,
+            0.0,
+        )
 
     @classmethod
     def from_bytes(cls, data: bytes) -> "AerialState":
@@ -244,7 +312,9 @@ class AerialState:
         flags, stamp, seq, n_seen = vals[2], vals[3], vals[4], vals[5]
         pos, a_des, sent_at = np.array(vals[7:10]), np.array(vals[10:15]), vals[15]
         _finite("aerial state", stamp, pos, a_des, sent_at)
-        return cls(stamp=stamp, seq=seq, n_seen=n_seen, position=pos, a_des=a_des, sent_at=sent_at, flags=flags)
+        return cls(
+            stamp=stamp, seq=seq, n_seen=n_seen, position=pos, a_des=a_des, sent_at=sent_at, flags=flags
+        )
 
 
 assert WHEELS_SIZE == 96 and POSE_HEADER == 72 and OBS_HEADER == 64 and AERIAL_SIZE == 128

@@ -76,8 +76,11 @@ class ZenohConfig:
             "connect/endpoints": list(self.connect),
             "scouting/multicast/enabled": False,
             "scouting/gossip/enabled": False,
-            "connect/retry/period_init_ms": self.retry_ms,
-            "connect/retry/period_max_ms": 1000,
+            "connect/retry": {
+                "period_init_ms": self.retry_ms,
+                "period_max_ms": 1000,
+                "period_increase_factor": 2,
+            },
         }
         try:
             for key, value in settings.items():
@@ -108,7 +111,9 @@ class Keys:
 
     def __post_init__(self) -> None:
         if not self.team or any(c in self.team for c in "/*$?#@ "):
-            raise TransportError(f"a team name is one key chunk without / * $ ? # @ or spaces, got {self.team!r}")
+            raise TransportError(
+                f"a team name is one key chunk without / * $ ? # @ or spaces, got {self.team!r}"
+            )
 
     @property
     def broadcast(self) -> str:
@@ -149,14 +154,21 @@ class Counters:
 
     received: dict[str, int] = field(default_factory=dict)
     rejected: dict[str, int] = field(default_factory=dict)
+    payload_bytes: dict[str, int] = field(default_factory=dict)
+    """Payload bytes of the accepted messages, by kind."""
     errors: list[str] = field(default_factory=list)
 
     def count(self, table: dict[str, int], kind: str) -> None:
         table[kind] = table.get(kind, 0) + 1
 
     def as_dict(self) -> dict[str, Any]:
-        return {"received": dict(self.received), "rejected": dict(self.rejected),
-                "rejected_total": sum(self.rejected.values()), "errors": self.errors[-5:]}
+        return {
+            "received": dict(self.received),
+            "rejected": dict(self.rejected),
+            "payload_bytes": dict(self.payload_bytes),
+            "rejected_total": sum(self.rejected.values()),
+            "errors": self.errors[-5:],
+        }
 
 
 class Inbox(Generic[T]):
@@ -166,8 +178,16 @@ class Inbox(Generic[T]):
     thread for each good message; good messages also go into a queue for the main loop.
     """
 
-    def __init__(self, session: Any, key: str, kind: str, decode: Callable[[bytes], T], counters: Counters,
-                 on_message: Callable[[str, T], None] | None = None, keep: bool = True) -> None:
+    def __init__(
+        self,
+        session: Any,
+        key: str,
+        kind: str,
+        decode: Callable[[bytes], T],
+        counters: Counters,
+        on_message: Callable[[str, T], None] | None = None,
+        keep: bool = True,
+    ) -> None:
         self.kind = kind
         self.queue: "queue.Queue[tuple[str, T]]" = queue.Queue()
         self._decode, self._counters, self._on, self._keep = decode, counters, on_message, keep
@@ -175,13 +195,16 @@ class Inbox(Generic[T]):
 
     def _callback(self, sample: Any) -> None:
         try:
-            msg = self._decode(sample.payload.to_bytes())
+            payload = sample.payload.to_bytes()
+            msg = self._decode(payload)
         except Exception as err:  # malformed or foreign: count and drop
             self._counters.count(self._counters.rejected, self.kind)
             if len(self._counters.errors) < 50:
                 self._counters.errors.append(f"{self.kind}: {err}")
             return
         self._counters.count(self._counters.received, self.kind)
+        table = self._counters.payload_bytes
+        table[self.kind] = table.get(self.kind, 0) + len(payload)
         key = str(sample.key_expr)
         try:
             if self._on is not None:
@@ -193,7 +216,9 @@ class Inbox(Generic[T]):
 
     def get(self, timeout: float | None) -> tuple[str, T] | None:
         try:
-            return self.queue.get(timeout=timeout) if timeout is None or timeout > 0 else self.queue.get_nowait()
+            return (
+                self.queue.get(timeout=timeout) if timeout is None or timeout > 0 else self.queue.get_nowait()
+            )
         except queue.Empty:
             return None
 
@@ -207,7 +232,9 @@ class Inbox(Generic[T]):
 class Liveliness:
     """The set of live tokens under ``<team>/alive/**``, kept current from Zenoh's liveliness events."""
 
-    def __init__(self, session: Any, keys: Keys, on_change: Callable[[str, bool], None] | None = None) -> None:
+    def __init__(
+        self, session: Any, keys: Keys, on_change: Callable[[str, bool], None] | None = None
+    ) -> None:
         zenoh = _zenoh()
         self._alive: set[str] = set()
         self._lock = threading.Lock()
@@ -266,8 +293,9 @@ def open_session(config: ZenohConfig) -> Any:
     except TransportError:
         raise
     except Exception as err:
-        raise TransportError(f"could not open a Zenoh session ({', '.join(config.listen) or 'no listener'}): "
-                             f"{err}") from None
+        raise TransportError(
+            f"could not open a Zenoh session ({', '.join(config.listen) or 'no listener'}): {err}"
+        ) from None
 
 
 def close_quietly(*things: Any) -> None:

@@ -1,0 +1,413 @@
+"""``skyherd world | aerial | robot``: one role of the team as its own process over Zenoh, and
+``skyherd launch``: all of them on this machine (see docs/runtime.md)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable
+
+import click
+
+from skyherd.cli import cli
+
+DEFAULT_WORLD = "tcp/127.0.0.1:7447"
+DEFAULT_AERIAL = "tcp/127.0.0.1:7448"
+
+
+def resolve_scenario(
+    spec: str,
+    seed: int | None = None,
+    robots: int | None = None,
+    duration: float | None = None,
+    controller: str | None = None,
+    law: str | None = None,
+    v_min: float | None = None,
+    rate: float | None = None,
+) -> Any:
+    """The scenario with ``skyherd run``'s overrides; ``rate`` (Hz) sets dt = 1 / rate."""
+    from skyherd.errors import ScenarioError
+    from skyherd.runtime.common import load_any_scenario
+    from skyherd.sim.scenario import parse_scenario
+
+    data = load_any_scenario(spec).model_dump()
+    for key, value in (("seed", seed), ("robots", robots), ("duration", duration)):
+        if value is not None:
+            data[key] = value
+    if controller is not None:
+        data["controller"]["form"] = controller
+    if law is not None:
+        data["controller"]["law"] = law
+    if v_min is not None:
+        data["robot"]["v_min"] = v_min
+    if rate is not None:
+        if not rate > 0:
+            raise ScenarioError(f"--rate must be positive, got {rate:g}")
+        data["dt"] = 1.0 / rate
+    return parse_scenario(data, f"{spec} with command-line options")
+
+
+def _scenario_options(f: Callable[..., Any]) -> Callable[..., Any]:
+    opts = [
+        click.option(
+            "--seed", type=int, default=None, help="Random seed of the start (overrides the scenario)."
+        ),
+        click.option(
+            "--robots", type=int, default=None, help="Number of ground robots (overrides the scenario)."
+        ),
+        click.option("--duration", type=float, default=None, help="Length of the run in seconds."),
+        click.option(
+            "--controller",
+            type=click.Choice(["abstract", "covariance"]),
+            default=None,
+            help="Form of the aerial robot's abstract controller.",
+        ),
+        click.option(
+            "--law",
+            type=click.Choice(["lyapunov", "eq11"]),
+            default=None,
+            help="How each ground robot evaluates the minimum-norm field.",
+        ),
+        click.option("--v-min", type=float, default=None, help="Stepper minimum wheel speed, m/s."),
+        click.option(
+            "--clock",
+            type=click.Choice(["sim", "wall"]),
+            default="sim",
+            show_default=True,
+            help="sim: lock-step, deterministic; wall: real time at --rate.",
+        ),
+        click.option("--rate", type=float, default=None, help="Control rate in Hz (sets dt = 1 / rate)."),
+        click.option(
+            "--deadline",
+            type=float,
+            default=0.5,
+            show_default=True,
+            help="Lock-step: wall seconds the world waits for a step's answers.",
+        ),
+        click.option("--team", default="skyherd", show_default=True, help="First chunk of every Zenoh key."),
+    ]
+    for opt in reversed(opts):
+        f = opt(f)
+    return f
+
+
+def _zenoh_options(
+    listen: str | None, connect: tuple[str, ...]
+) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    def deco(f: Callable[..., Any]) -> Callable[..., Any]:
+        f = click.option(
+            "--zenoh-config",
+            type=click.Path(exists=True, dir_okay=False, path_type=Path),
+            default=None,
+            help="A Zenoh JSON5 configuration file (replaces --listen/--connect).",
+        )(f)
+        f = click.option(
+            "--connect",
+            "connect",
+            multiple=True,
+            default=connect,
+            show_default=True,
+            help="Zenoh endpoint to connect to (repeatable).",
+        )(f)
+        f = click.option(
+            "--listen",
+            "listen",
+            multiple=True,
+            default=(listen,) if listen else (),
+            show_default=True,
+            help="Zenoh endpoint to listen on (repeatable).",
+        )(f)
+        f = click.option(
+            "--stats",
+            type=click.Path(dir_okay=False, path_type=Path),
+            default=None,
+            help="Write this process's counters (JSON) here on exit.",
+        )(f)
+        return f
+
+    return deco
+
+
+def _setup(scenario: str, kw: dict[str, Any]) -> tuple[Any, Any, Any, Any]:
+    from skyherd.runtime.common import ClockConfig
+    from skyherd.transport.zenoh_bus import Keys, ZenohConfig
+
+    sc = resolve_scenario(
+        scenario,
+        kw.pop("seed"),
+        kw.pop("robots"),
+        kw.pop("duration"),
+        kw.pop("controller"),
+        kw.pop("law"),
+        kw.pop("v_min"),
+        kw.pop("rate"),
+    )
+    clock = ClockConfig(kw.pop("clock"), kw.pop("deadline"))
+    zcfg = ZenohConfig(
+        listen=tuple(kw.pop("listen")), connect=tuple(kw.pop("connect")), config_file=kw.pop("zenoh_config")
+    )
+    return sc, clock, zcfg, Keys(kw.pop("team"))
+
+
+@cli.command()
+@click.argument("scenario")
+@_scenario_options
+@_zenoh_options(DEFAULT_WORLD, ())
+@click.option(
+    "--sensing-radius",
+    type=float,
+    default=None,
+    help="Neighbours within this distance are in each robot's pose message, m "
+    "[default: the avoidance rule's sensing radius, 2 m without avoidance].",
+)
+@click.option(
+    "--expect", type=int, default=None, help="Robots to wait for before the first step [default: N]."
+)
+@click.option("--startup", type=float, default=90.0, show_default=True, help="Seconds to wait for the team.")
+@click.option(
+    "--record",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Write the run's record (.npz and .json) here.",
+)
+@click.option(
+    "--hold",
+    "holds",
+    type=float,
+    multiple=True,
+    help="Clock sim: pause at time T until a "
+    "'go' control message (repeatable; the launcher uses it to time faults exactly).",
+)
+def world(
+    scenario: str,
+    sensing_radius: float | None,
+    expect: int | None,
+    startup: float,
+    record: Path | None,
+    holds: tuple[float, ...],
+    stats: Path | None,
+    **kw: Any,
+) -> None:
+    """The simulated world and overhead tracker: each robot's pose and neighbours out, wheel speeds in."""
+    from skyherd.runtime.world import WorldOptions, run_world
+
+    sc, clock, zcfg, keys = _setup(scenario, kw)
+    opts = WorldOptions(
+        clock=clock,
+        sensing_radius=sensing_radius,
+        expect=expect,
+        startup=startup,
+        record=record,
+        stats=stats,
+        holds=tuple(holds),
+    )
+    raise SystemExit(run_world(sc, opts, zcfg, keys))
+
+
+@cli.command()
+@click.argument("scenario")
+@_scenario_options
+@_zenoh_options(DEFAULT_AERIAL, (DEFAULT_WORLD,))
+@click.option(
+    "--blackout", default=None, help="T0:T1 - send no broadcast for t in [T0, T1) (a radio outage)."
+)
+def aerial(scenario: str, blackout: str | None, stats: Path | None, **kw: Any) -> None:
+    """The aerial robot: estimation, trajectory, the abstract controller (Eq. 20) and the broadcast."""
+    from skyherd.errors import ScenarioError
+    from skyherd.runtime.aerial import AerialOptions, run_aerial
+
+    sc, clock, zcfg, keys = _setup(scenario, kw)
+    window = None
+    if blackout is not None:
+        try:
+            t0, t1 = (float(x) for x in blackout.split(":"))
+        except ValueError:
+            raise ScenarioError(f"--blackout expects T0:T1 in seconds, got {blackout!r}") from None
+        window = (t0, t1)
+    raise SystemExit(run_aerial(sc, AerialOptions(clock=clock, blackout=window, stats=stats), zcfg, keys))
+
+
+@cli.command()
+@click.argument("scenario")
+@click.option("--id", "robot_id", type=click.IntRange(min=0), required=True, help="This robot's id.")
+@_scenario_options
+@_zenoh_options(None, (DEFAULT_WORLD, DEFAULT_AERIAL))
+@click.option(
+    "--timeout",
+    type=float,
+    default=0.5,
+    show_default=True,
+    help="Stop (wheels 0) when the newest broadcast is older than this, s.",
+)
+@click.option(
+    "--drop",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="Fraction of received broadcasts to drop (a lossy link, for tests).",
+)
+@click.option(
+    "--ros/--no-ros",
+    default=True,
+    show_default=True,
+    help="Also publish the command as a ROS 2 geometry_msgs/msg/Twist (CDR, rmw_zenoh key).",
+)
+def robot(
+    scenario: str, robot_id: int, timeout: float, drop: float, ros: bool, stats: Path | None, **kw: Any
+) -> None:
+    """One ground robot's controller: its law, avoidance and motor mapping, from its own pose and the
+    broadcast."""
+    from skyherd.errors import ScenarioError
+    from skyherd.runtime.robot import RobotOptions, run_robot
+
+    if not 0 <= drop < 1:
+        raise ScenarioError(f"--drop must be in [0, 1), got {drop:g}")
+    if not timeout > 0:
+        raise ScenarioError(f"--timeout must be positive, got {timeout:g}")
+    sc, clock, zcfg, keys = _setup(scenario, kw)
+    opts = RobotOptions(robot_id=robot_id, clock=clock, timeout=timeout, drop=drop, ros=ros, stats=stats)
+    raise SystemExit(run_robot(sc, opts, zcfg, keys))
+
+
+@cli.command()
+@click.argument("scenario")
+@click.option(
+    "--out",
+    "out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Folder for the artifacts [default: runs/<scenario name>-launch].",
+)
+@click.option(
+    "--record-every",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Record every K-th step in trajectory.npz.",
+)
+@click.option("--figures/--no-figures", default=True, show_default=True, help="Write the PNG figures.")
+@click.option("--animation/--no-animation", default=True, show_default=True, help="Write animation.gif.")
+@_scenario_options
+@click.option(
+    "--timeout",
+    type=float,
+    default=0.5,
+    show_default=True,
+    help="Robots stop when the newest broadcast is older than this, s.",
+)
+@click.option(
+    "--sensing-radius",
+    type=float,
+    default=None,
+    help="Tracker's neighbour radius, m [default: the avoidance rule's sensing radius, or 2 m].",
+)
+@click.option(
+    "--fault",
+    "faults",
+    multiple=True,
+    help="Inject a fault (repeatable): kill-robot:ID@T+D, remove-robot:ID@T, add-robot@T, drop:P, "
+    "blackout@T+D, kill-aerial@T+D, junk@T.",
+)
+@click.option("--ros/--no-ros", default=True, show_default=True, help="Robots also publish ROS 2 Twists.")
+@click.option(
+    "--startup",
+    type=float,
+    default=180.0,
+    show_default=True,
+    help="Seconds the world waits for every process to come up.",
+)
+def launch(
+    scenario: str,
+    out: Path | None,
+    record_every: int,
+    figures: bool,
+    animation: bool,
+    timeout: float,
+    sensing_radius: float | None,
+    faults: tuple[str, ...],
+    ros: bool,
+    startup: float,
+    **kw: Any,
+) -> None:
+    """Run SCENARIO as separate processes (world, aerial robot, one per ground robot) over Zenoh on
+    127.0.0.1, and write what `skyherd run` writes plus transport.png / transport.npz."""
+    from rich.table import Table
+
+    from skyherd.cli.common import console, fmt, progress_bar
+    from skyherd.runtime.common import ClockConfig
+    from skyherd.runtime.faults import parse_fault
+    from skyherd.runtime.launch import LaunchOptions, launch as run_launch, sigterm_as_interrupt
+
+    sc = resolve_scenario(
+        scenario,
+        kw.pop("seed"),
+        kw.pop("robots"),
+        kw.pop("duration"),
+        kw.pop("controller"),
+        kw.pop("law"),
+        kw.pop("v_min"),
+        kw.pop("rate"),
+    )
+    clock = ClockConfig(kw.pop("clock"), kw.pop("deadline"))
+    opts = LaunchOptions(
+        clock=clock,
+        timeout=timeout,
+        sensing_radius=sensing_radius,
+        team=kw.pop("team"),
+        faults=tuple(parse_fault(f) for f in faults),
+        ros=ros,
+        startup=startup,
+    )
+    out = out or Path("runs") / f"{sc.name}-launch"
+    sigterm_as_interrupt()
+    try:
+        with progress_bar(f"{sc.name}: {sc.robots} robot processes, clock {clock.kind}", sc.steps) as advance:
+            result, paths = run_launch(
+                sc,
+                out,
+                opts,
+                figures=figures,
+                animation=animation,
+                progress=advance,
+                record_every=record_every,
+            )
+    except KeyboardInterrupt:
+        console.print("[yellow]interrupted: every process stopped[/]")
+        raise SystemExit(130)
+    s, rt = result.summary, result.summary["runtime"]
+    table = Table(
+        title=f"{sc.name}: {sc.robots} robot processes + aerial + world, {sc.duration:g} s, "
+        f"clock {clock.kind}"
+    )
+    for col in ("MSE", "xy (m^2)", "theta (rad^2)", "shape"):
+        table.add_column(col)
+    windows = ", ".join(f"[{a:g}, {b:g})" for a, b in s["windows"])
+    table.add_row(f"steady state {windows}", *(fmt(s["mse"][k]) for k in ("xy", "theta", "shape")))
+    table.add_row("whole run", *(fmt(s["mse_whole_run"][k]) for k in ("xy", "theta", "shape")))
+    console.print(table)
+    console.print(
+        f"min separation {s['min_separation']:.3f} m (2 epsilon = {2 * s['epsilon']:.2f} m), "
+        f"collisions {s['collisions']}, wall {s['wall_time']:.1f} s"
+    )
+    console.print(
+        f"broadcast: {rt['bytes_per_broadcast']:g} bytes per broadcast, {rt['broadcasts_sent']} sent, "
+        f"{rt['broadcast_bytes_per_second']:.0f} broadcast bytes/s of the run's clock (N = {sc.robots})"
+    )
+    if rt["latency_ms"]:
+        lat = rt["latency_ms"]
+        console.print(
+            f"latency aerial publish -> wheel command: p50 {lat['p50']:.2f} ms, p99 {lat['p99']:.2f} ms "
+            f"({lat['samples']} commands)"
+        )
+    console.print(f"rejected messages {rt['rejected_total']}, deadline misses {rt['deadline_misses']}")
+    for f in s["faults"]:
+        shown = {k: v for k, v in f.items() if k != "fault" and not isinstance(v, dict)}
+        console.print(
+            f"fault {f['fault']}: "
+            + ", ".join(f"{k} {fmt(v, 3) if isinstance(v, float) else v}" for k, v in shown.items())
+        )
+    lo = rt["leftovers"]
+    console.print(
+        f"after the run: {len(lo['alive_after'])} of {lo['processes']} processes alive, "
+        f"{len(lo['ports_open_after'])} of {lo['ports']} ports open"
+    )
+    console.print(f"wrote {len(paths)} files to {out}/: " + ", ".join(p.name for p in paths))

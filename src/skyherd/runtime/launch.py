@@ -1,0 +1,572 @@
+"""``skyherd launch``: the world, the aerial robot and every ground robot as separate processes on this
+machine, over Zenoh on loopback; faults injected on schedule; the run written as ``skyherd run`` writes it.
+
+The launcher is itself a Zenoh peer (it follows the world's progress to time the faults) and the parent
+of every process. Children are started with a parent-death signal, so even a launcher killed with -9
+leaves no orphan; on Ctrl-C every child gets the signal, exits, and the launcher reaps them all and
+checks that no process and no listening port is left.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from skyherd.aerial.broadcast import SIZE
+from skyherd.runtime.common import ClockConfig, die_with_parent
+from skyherd.runtime.faults import JUNK, Fault, outcome
+from skyherd.sim import metrics
+from skyherd.sim.scenario import Scenario
+from skyherd.sim.simulator import RunResult
+from skyherd.transport.zenoh_bus import (
+    Keys,
+    TransportError,
+    ZenohConfig,
+    close_quietly,
+    free_port,
+    loopback,
+    open_session,
+)
+
+
+@dataclass(frozen=True)
+class LaunchOptions:
+    clock: ClockConfig = ClockConfig()
+    timeout: float = 0.5
+    sensing_radius: float | None = None
+    faults: tuple[Fault, ...] = ()
+    team: str = "skyherd"
+    startup: float = 180.0
+    ros: bool = True
+
+
+@dataclass
+class Child:
+    name: str
+    argv: list[str]
+    log: Path
+    port: int
+    popen: subprocess.Popen | None = None
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+    def start(self) -> None:
+        with open(self.log, "ab") as log:
+            self.popen = subprocess.Popen(
+                self.argv,
+                stdin=subprocess.DEVNULL,
+                stdout=log,
+                stderr=log,
+                preexec_fn=die_with_parent,
+                close_fds=True,
+                env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            )
+        self.history.append({"event": "start", "pid": self.popen.pid, "wall": time.monotonic()})
+
+    def alive(self) -> bool:
+        return self.popen is not None and self.popen.poll() is None
+
+    def signal(self, sig: int) -> None:
+        if self.alive():
+            try:
+                self.popen.send_signal(sig)
+            except ProcessLookupError:
+                pass
+
+    def reap(self, timeout: float) -> int | None:
+        if self.popen is None:
+            return None
+        try:
+            return self.popen.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+
+def listening_ports() -> set[int]:
+    """TCP ports something listens on (IPv4 and IPv6), read from the kernel's tables: unlike a test
+    connection, this cannot be fooled by a socket connecting to itself."""
+    ports = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            fields = line.split()
+            if len(fields) > 3 and fields[3] == "0A":  # LISTEN
+                ports.add(int(fields[1].rsplit(":", 1)[1], 16))
+    return ports
+
+
+class Launcher:
+    """Starts, watches, faults and stops the processes of one run."""
+
+    def __init__(self, scenario: Scenario, out: Path, options: LaunchOptions) -> None:
+        self.sc, self.out, self.opt = scenario, Path(out), options
+        self.keys = Keys(options.team)
+        self.dir = self.out / "runtime"
+        (self.dir / "logs").mkdir(parents=True, exist_ok=True)
+        self.scenario_path = self.dir / "scenario.json"
+        self.scenario_path.write_text(json.dumps(scenario.model_dump(mode="json"), indent=1) + "\n")
+        self.world_port, self.aerial_port = free_port(), free_port()
+        while self.aerial_port == self.world_port:
+            self.aerial_port = free_port()
+        self.children: dict[str, Child] = {}
+        self.retired: list[Child] = []
+        self.next_id = scenario.robots
+        self.fault_log: list[dict[str, Any]] = []
+        self.junk_sent = 0
+        self.session: Any = None
+        self.t = 0.0
+        self.step = -1
+        self.state = "starting"
+
+    # -- processes -------------------------------------------------------------------------------------
+    def _common(self, role: str, stats: str) -> list[str]:
+        c = self.opt.clock
+        return [
+            sys.executable,
+            "-m",
+            "skyherd.runtime",
+            role,
+            str(self.scenario_path),
+            "--team",
+            self.opt.team,
+            "--clock",
+            c.kind,
+            "--deadline",
+            repr(c.deadline),
+            "--stats",
+            str(self.dir / stats),
+        ]
+
+    def _spawn(self, name: str, argv: list[str], port: int) -> Child:
+        old = self.children.get(name)
+        if old is not None:
+            self.retired.append(old)
+        child = Child(name, argv, self.dir / "logs" / f"{name}.log", port)
+        child.start()
+        self.children[name] = child
+        return child
+
+    def start_world(self) -> Child:
+        argv = self._common("world", "world.stats.json") + [
+            "--listen",
+            loopback(self.world_port),
+            "--record",
+            str(self.dir / "world.npz"),
+            "--startup",
+            repr(self.opt.startup),
+        ]
+        if self.opt.sensing_radius is not None:
+            argv += ["--sensing-radius", repr(self.opt.sensing_radius)]
+        if self.opt.clock.kind == "sim":
+            for at in sorted({at for at, _, _ in self._schedule()}):
+                argv += ["--hold", repr(at)]
+        return self._spawn("world", argv, self.world_port)
+
+    def start_aerial(self) -> Child:
+        argv = self._common("aerial", "aerial.stats.json") + [
+            "--listen",
+            loopback(self.aerial_port),
+            "--connect",
+            loopback(self.world_port),
+        ]
+        for f in self.opt.faults:
+            if f.kind == "blackout":
+                argv += ["--blackout", f"{f.at!r}:{f.end!r}"]
+        return self._spawn("aerial", argv, self.aerial_port)
+
+    def start_robot(self, rid: int) -> Child:
+        port = free_port()
+        argv = self._common("robot", f"robot{rid}.stats.json") + [
+            "--id",
+            str(rid),
+            "--listen",
+            loopback(port),
+            "--connect",
+            loopback(self.world_port),
+            "--connect",
+            loopback(self.aerial_port),
+            "--timeout",
+            repr(self.opt.timeout),
+        ]
+        for f in self.opt.faults:
+            if f.kind == "drop":
+                argv += ["--drop", repr(f.fraction)]
+        if not self.opt.ros:
+            argv.append("--no-ros")
+        return self._spawn(f"robot{rid}", argv, port)
+
+    # -- faults ----------------------------------------------------------------------------------------
+    def _schedule(self) -> list[tuple[float, str, Fault]]:
+        todo = []
+        for f in self.opt.faults:
+            if f.kind in ("kill-robot", "kill-aerial"):
+                todo += [(f.at, "kill", f), (f.end, "restart", f)]
+            elif f.kind in ("remove-robot", "add-robot", "junk"):
+                todo.append((f.at, "do", f))
+        return sorted(todo, key=lambda x: x[0])
+
+    def _execute(self, what: str, f: Fault) -> None:
+        entry = {"fault": f.kind, "action": what, "t": self.t, "step": self.step, "wall": time.monotonic()}
+        if what == "kill" and self.opt.clock.kind == "sim":
+            who = "aerial" if f.kind == "kill-aerial" else f"robot/{f.robot}"
+            self._announce(who, float(f.end))
+        if f.kind == "add-robot" and self.opt.clock.kind == "sim":
+            self._announce(f"robot/{self.next_id}", self.t)
+        if f.kind == "kill-robot":
+            name = f"robot{f.robot}"
+            if what == "kill":
+                self.children[name].signal(signal.SIGKILL)
+                self.children[name].reap(5)
+            else:
+                self.start_robot(int(f.robot))
+        elif f.kind == "kill-aerial":
+            if what == "kill":
+                self.children["aerial"].signal(signal.SIGKILL)
+                self.children["aerial"].reap(5)
+            else:
+                self.start_aerial()
+        elif f.kind == "remove-robot":
+            self.children[f"robot{f.robot}"].signal(signal.SIGTERM)
+        elif f.kind == "add-robot":
+            entry["robot"] = self.next_id
+            self.start_robot(self.next_id)
+            self.next_id += 1
+        elif f.kind == "junk":
+            entry["payloads"] = self.send_junk()
+        self.fault_log.append(entry)
+
+    def _announce(self, who: str, at: float) -> None:
+        """Tell the world (lock-step) that ``who`` will be live again from time ``at``."""
+        self.session.put(self.keys.control("world"), json.dumps({"return": who, "at": at}).encode())
+
+    def send_junk(self) -> int:
+        """Publish every ``JUNK`` payload on every key a process reads, from a peer connected to all."""
+        ports = [c.port for c in self.children.values() if c.alive()]
+        sess = open_session(ZenohConfig(connect=tuple(loopback(p) for p in ports)))
+        keys = [
+            self.keys.broadcast,
+            self.keys.obs,
+            self.keys.aerial_state,
+            self.keys.control("all"),
+            self.keys.control("world"),
+        ]
+        keys += [self.keys.pose(i) for i in range(self.next_id)] + [
+            self.keys.wheels(i) for i in range(self.next_id)
+        ]
+        sent = 0
+        try:
+            time.sleep(1.0)  # let the subscriptions propagate to the new peer
+            for key in keys:
+                for payload in JUNK:
+                    sess.put(key, payload)
+                    sent += 1
+            time.sleep(0.2)
+        finally:
+            close_quietly(sess)
+        self.junk_sent += sent
+        return sent
+
+    # -- the run ---------------------------------------------------------------------------------------
+    def _on_status(self, sample: Any) -> None:
+        try:
+            st = json.loads(bytes(sample.payload.to_bytes()))
+            self.status_q.put(st)
+        except Exception:
+            pass
+
+    def run(self, progress: Callable[[int], None] | None = None) -> dict[str, Any]:
+        """Run to the end; returns what the world recorded, read back, and the launcher's own log."""
+        self.status_q: "queue.Queue[dict[str, Any]]" = queue.Queue()
+        wall0 = time.perf_counter()
+        self.start_world()
+        self.session = open_session(ZenohConfig(connect=(loopback(self.world_port),)))
+        self.session.declare_subscriber(self.keys.status, self._on_status)
+        self.start_aerial()
+        for rid in range(self.sc.robots):
+            self.start_robot(rid)
+        todo = self._schedule()
+        shown = 0
+        last_go: float | None = None
+        try:
+            while self.children["world"].alive():
+                try:
+                    st = self.status_q.get(timeout=0.02)
+                except queue.Empty:
+                    st = None
+                while st is not None:
+                    self.state, self.step, self.t = (
+                        st.get("state", "?"),
+                        int(st.get("step", -1)),
+                        float(st.get("t", 0)),
+                    )
+                    try:
+                        st = self.status_q.get_nowait()
+                    except queue.Empty:
+                        st = None
+                if self.state in ("running", "hold"):
+                    while todo and todo[0][0] <= self.t + 1e-9:
+                        _, what, f = todo.pop(0)
+                        self._execute(what, f)
+                    if self.state == "hold" and self.t != last_go:
+                        # lock-step: the world waits at a fault's time until the fault is done
+                        self.session.put(self.keys.control("world"), json.dumps({"go": self.t}).encode())
+                        last_go = self.t
+                    if progress is not None and self.step + 1 > shown:
+                        progress(self.step + 1 - shown)
+                        shown = self.step + 1
+            code = self.children["world"].reap(10)
+            if progress is not None and self.sc.steps > shown:
+                progress(self.sc.steps - shown)
+        finally:
+            leftovers = self.shutdown()
+        if code != 0:
+            log = (self.dir / "logs" / "world.log").read_text()[-2000:]
+            raise TransportError(f"the world process failed (exit {code}); its log ends:\n{log}")
+        return {"wall_time": time.perf_counter() - wall0, "leftovers": leftovers}
+
+    def shutdown(self) -> dict[str, Any]:
+        """Stop everything: ask nicely, then SIGTERM, then SIGKILL; reap; check processes and ports."""
+        if self.session is not None:
+            try:
+                self.session.put(self.keys.control("all"), b"stop")
+            except Exception:
+                pass
+        everyone = list(self.children.values())
+        end = time.monotonic() + 5
+        for c in everyone:
+            c.reap(max(0.0, end - time.monotonic()))
+        for c in everyone:
+            c.signal(signal.SIGTERM)
+        for c in everyone:
+            if c.reap(3) is None:
+                c.signal(signal.SIGKILL)
+                c.reap(3)
+        close_quietly(self.session)
+        self.session = None
+        alive = [c.name for c in everyone + self.retired if c.alive()]
+        ports = sorted({c.port for c in everyone + self.retired})
+        time.sleep(0.1)
+        listening = listening_ports()
+        still_open = [p for p in ports if p in listening]
+        return {
+            "processes": len(everyone) + len(self.retired),
+            "alive_after": alive,
+            "ports": len(ports),
+            "ports_open_after": still_open,
+            "exit_codes": {c.name: (c.popen.returncode if c.popen else None) for c in everyone},
+        }
+
+    # -- the artifacts ---------------------------------------------------------------------------------
+    def stats(self) -> dict[str, dict[str, Any]]:
+        out = {}
+        for p in sorted(self.dir.glob("*.stats.json")):
+            try:
+                out[p.name.removesuffix(".stats.json")] = json.loads(p.read_text())
+            except (OSError, json.JSONDecodeError):
+                pass
+        return out
+
+
+def build_result(launcher: Launcher, info: dict[str, Any]) -> tuple[RunResult, dict[str, np.ndarray]]:
+    """A ``RunResult`` from the world's record, with ``skyherd run``'s summary and the runtime's."""
+    sc, opt = launcher.sc, launcher.opt
+    rec = np.load(launcher.dir / "world.npz")
+    arrays = {k.removeprefix("traj_"): rec[k] for k in rec.files if k.startswith("traj_")}
+    net = {k.removeprefix("net_"): rec[k] for k in rec.files if k.startswith("net_")}
+    latency = rec["latency"]
+    world_info = json.loads((launcher.dir / "world.json").read_text())
+    robot = sc.robot.build()
+    trajectory = sc.trajectory.build()
+    t = arrays["t"]
+    sq = metrics.squared_errors(arrays["a"], arrays["a_des"])
+    windows = metrics.windows_after_settling(trajectory.segments(sc.duration), sc.metrics.settle)
+    stats = launcher.stats()
+    aerial = stats.get("aerial", {})
+    duration = len(t) * sc.dt
+    bcasts = int(world_info.get("broadcasts_received") or aerial.get("broadcasts", 0))
+    # broadcast payload bytes as they arrived at the world over Zenoh (every robot gets the same)
+    wire_bytes = int(world_info.get("broadcast_bytes_received") or SIZE * bcasts)
+    rejected = {name: s.get("rejected_total", 0) for name, s in stats.items()}
+    lat_ms = latency * 1e3
+    transport = {
+        "middleware": "zenoh (peer mode)",
+        "clock": opt.clock.kind,
+        "rate_hz": 1.0 / sc.dt,
+        "processes": {
+            "world": 1,
+            "aerial": 1,
+            "robots": sc.robots,
+            "launched": info["leftovers"]["processes"],
+        },
+        "bytes_per_broadcast": wire_bytes / bcasts if bcasts else None,
+        "broadcasts_sent": bcasts,
+        "broadcast_bytes_per_second": wire_bytes / duration if duration > 0 else None,
+        "broadcast_bytes_per_second_nominal": SIZE / sc.dt,
+        "broadcasts_received_by_world": world_info.get("broadcasts_received"),
+        "deadline_misses": world_info.get("deadline_misses"),
+        "latency_ms": (
+            {
+                "p50": float(np.percentile(lat_ms, 50)),
+                "p99": float(np.percentile(lat_ms, 99)),
+                "max": float(lat_ms.max()),
+                "samples": int(lat_ms.size),
+            }
+            if lat_ms.size
+            else None
+        ),
+        "rejected_messages": rejected,
+        "rejected_total": int(sum(rejected.values())),
+        "junk_sent": launcher.junk_sent,
+        "step_wall_ms": {
+            "median": float(np.median(net["step_wall"]) * 1e3),
+            "p99": float(np.percentile(net["step_wall"], 99) * 1e3),
+        }
+        if len(t)
+        else None,
+        "leftovers": info["leftovers"],
+        "fault_log": [{k: v for k, v in e.items() if k != "wall"} for e in launcher.fault_log],
+    }
+    faults = []
+    for f in opt.faults:
+        extra: dict[str, Any] = {}
+        if f.kind == "drop":
+            robots = [s for n, s in stats.items() if n.startswith("robot")]
+            got = sum(s.get("received", {}).get("broadcast", 0) for s in robots)
+            dropped = sum(s.get("broadcasts_dropped", 0) for s in robots)
+            extra = {
+                "broadcasts_dropped": dropped,
+                "broadcasts_received": got,
+                "dropped_fraction": dropped / got if got else None,
+                "mse": metrics.mse(t, sq, windows),
+                "mse_whole_run": metrics.mse(t, sq, None),
+            }
+        elif f.kind == "junk":
+            extra = {
+                "payloads_sent": launcher.junk_sent,
+                "rejected": rejected,
+                "exit_codes": info["leftovers"]["exit_codes"],
+            }
+        faults.append(outcome(f, arrays, net, opt.timeout, extra))
+    summary = {
+        "scenario": sc.name,
+        "N": sc.robots,
+        "seed": sc.seed,
+        "dt": sc.dt,
+        "steps": int(len(t)),
+        "duration": sc.duration,
+        "epsilon": robot.epsilon,
+        "delta": sc.delta,
+        "v_min": robot.v_min,
+        "controller": sc.controller.form,
+        "law": sc.controller.law,
+        "estimator": sc.estimator,
+        "mse": metrics.mse(t, sq, windows),
+        "window": [windows[0][0], windows[-1][1]] if windows else None,
+        "windows": [list(w) for w in windows],
+        "mse_whole_run": metrics.mse(t, sq, None),
+        "min_separation": float(net["min_separation"].min()) if len(t) else None,
+        "collisions": int(net["collisions"].sum()) if len(t) else 0,
+        "broadcast_bytes": SIZE,
+        "wall_time": info["wall_time"],
+        "runtime": transport,
+        "faults": faults,
+    }
+    net["latency"] = latency
+    return RunResult(sc, robot, arrays, summary, windows), net
+
+
+def plot_transport(result: RunResult, net: dict[str, np.ndarray], path: Path) -> Path:
+    """Transport figure: wall time per step, robots live / moving / stopped with the broadcast's age, and
+    (clock wall) the publish-to-command latency."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = result.arrays["t"]
+    lat = net.get("latency", np.empty(0))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    axes[0].plot(t, net["step_wall"] * 1e3, lw=0.6)
+    axes[0].set(xlabel="t (s)", ylabel="wall time per step (ms)", title="world step, wall time")
+    axes[1].plot(t, net["present"], label="in the world")
+    axes[1].plot(t, net["alive"], label="controller alive")
+    axes[1].plot(t, net["moving"], label="moving")
+    axes[1].plot(t, net["stopped"], label="stopped (no fresh broadcast / no controller)")
+    ax2 = axes[1].twinx()
+    age = np.where(np.isfinite(net["bcast_age"]), net["bcast_age"], np.nan)
+    ax2.plot(t, age, color="0.5", lw=0.8, ls="--")
+    ax2.set_ylabel("age of the newest broadcast (s, dashed)")
+    axes[1].set(xlabel="t (s)", ylabel="robots", title="team and broadcast")
+    axes[1].legend(fontsize=7, loc="lower left")
+    if lat.size:
+        axes[2].hist(lat * 1e3, bins=60)
+        axes[2].set(
+            xlabel="ms",
+            ylabel="commands",
+            title=f"aerial publish -> wheel command\np50 {np.percentile(lat, 50) * 1e3:.2f} ms, "
+            f"p99 {np.percentile(lat, 99) * 1e3:.2f} ms",
+        )
+    else:
+        axes[2].text(
+            0.5, 0.5, "latency is measured with --clock wall", ha="center", transform=axes[2].transAxes
+        )
+        axes[2].set_axis_off()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def launch(
+    scenario: Scenario,
+    out: Path,
+    options: LaunchOptions,
+    figures: bool = True,
+    animation: bool = True,
+    progress: Callable[[int], None] | None = None,
+    record_every: int = 1,
+) -> tuple[RunResult, list[Path]]:
+    """Run ``scenario`` as separate processes and write every artifact into ``out`` (``trajectory.npz``
+    keeps every ``record_every``-th step; the metrics use every step)."""
+    from skyherd.sim.output import write_npz, write_summary
+
+    launcher = Launcher(scenario, out, options)
+    info = launcher.run(progress)
+    result, net = build_result(launcher, info)
+    if record_every > 1:
+        result.arrays = {k: v[::record_every] for k, v in result.arrays.items()}
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [write_npz(result, out / "trajectory.npz")]
+    np.savez_compressed(out / "transport.npz", **net)
+    paths.append(out / "transport.npz")
+    if figures:
+        from skyherd.viz import figures as fig
+
+        present_always = bool(np.all(np.isfinite(result.arrays["q"])))
+        if present_always:
+            paths += fig.write_figures(result, out, animation=animation)
+        paths.append(plot_transport(result, net, out / "transport.png"))
+    paths.append(write_summary(result.summary, out / "summary.json"))
+    return result, paths
+
+
+def sigterm_as_interrupt() -> None:
+    def handler(_s: int, _f: Any) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+
+
+__all__ = ["LaunchOptions", "Launcher", "launch", "build_result", "plot_transport", "JUNK"]
