@@ -25,6 +25,10 @@ class Observation:
     """True reference points (N, 2), world frame."""
     aerial: NDArray[np.float64]
     """The aerial robot's true position (3,)."""
+    heading: NDArray[np.float64] | None = None
+    """True heading unit vectors (N, 2) of the robots (what the tracker and the camera's markers show)."""
+    aerial_yaw: float = 0.0
+    """The aerial robot's true heading, rad (the camera turns with it)."""
 
 
 @dataclass(frozen=True)
@@ -53,7 +57,14 @@ class TruthEstimator:
 
 
 def make_estimator(name: str, **options: object) -> Estimator:
-    """The estimator a scenario names (``truth``)."""
+    """The estimator a scenario names (``truth``, ``tracker`` or ``camera``).
+
+    ``tracker`` and ``camera`` need ``scenario`` and ``robot`` options (see ``skyherd.aerial.perception``).
+    """
     if name == "truth":
         return TruthEstimator()
+    if name in ("tracker", "camera"):
+        from skyherd.aerial.perception import make_perception_estimator
+
+        return make_perception_estimator(name, options["scenario"], options["robot"])  # type: ignore[arg-type]
     raise ValueError(f"unknown estimator {name!r}")

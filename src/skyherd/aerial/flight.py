@@ -32,9 +32,12 @@ class AerialRobot:
         target = np.array([mu[0], mu[1], self.config.z_des], dtype=float)
         return np.asarray(self.config.gains) * (target - self.position)
 
-    def step(self, mu: ArrayLike, dt: float) -> NDArray[np.float64]:
-        """Advance by dt, exactly for a target held constant over the step; returns the new position."""
-        target = np.array([mu[0], mu[1], self.config.z_des], dtype=float)
+    def step(self, mu: ArrayLike, dt: float, z_des: float | None = None) -> NDArray[np.float64]:
+        """Advance by dt, exactly for a target held constant over the step; returns the new position.
+
+        ``z_des`` overrides the configured altitude for this step (an altitude policy, Section IV-C)."""
+        z = self.config.z_des if z_des is None else z_des
+        target = np.array([mu[0], mu[1], z], dtype=float)
         blend = 1.0 - np.exp(-np.asarray(self.config.gains) * dt)
         self.position = self.position + blend * (target - self.position)
         return self.position

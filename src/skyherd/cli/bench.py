@@ -12,7 +12,7 @@ from rich.table import Table
 
 from skyherd.cli import cli
 from skyherd.cli.common import console, progress_bar
-from skyherd.sim.bench import DEFAULT_SIZES, run_bench
+from skyherd.sim.bench import DEFAULT_SIZES, PHYSICS_SIZES, run_bench
 
 
 def _sizes(text: str) -> tuple[int, ...]:
@@ -26,24 +26,46 @@ def _sizes(text: str) -> tuple[int, ...]:
 
 
 @cli.command()
-@click.option("--sizes", default=",".join(str(n) for n in DEFAULT_SIZES), show_default=True,
-              help="Team sizes, comma-separated (1e6 is accepted).")
+@click.option("--sizes", default=None,
+              help=f"Team sizes, comma-separated (1e6 is accepted) [default: {','.join(map(str, DEFAULT_SIZES))}; "
+                   f"with --backend mujoco {','.join(map(str, PHYSICS_SIZES))}].")
 @click.option("--min-time", type=float, default=1.0, show_default=True, help="Seconds of timing per size.")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None)
-def bench(sizes: str, min_time: float, json_path: Path | None) -> None:
+@click.option("--backend", type=click.Choice(["kinematic", "mujoco"]), default="kinematic", show_default=True,
+              help="World to time: ideal kinematics, or SCARAB rigid bodies in MuJoCo (real-time factor).")
+@click.option("--avoidance", is_flag=True, default=False,
+              help="Time the full step with collision avoidance (neighbour search included), dense packing, "
+                   "N = 1e3..1e6 (docs/avoidance.md).")
+@click.option("--camera", is_flag=True, default=False,
+              help="Instead, time the aerial camera's pipeline (render, detect, estimate) at 640 x 480 with 25 "
+                   "robots, and report its estimation error (needs skyherd[camera]).")
+def bench(sizes: str | None, min_time: float, json_path: Path | None, backend: str, camera: bool = False,
+          avoidance: bool = False) -> None:
     """Time one full control step (abstraction, controller, broadcast, every robot's law, motor mapping,
     integration), in one process."""
+    if camera:
+        _bench_camera(min_time, json_path)
+        return
+    if avoidance:
+        _bench_avoidance(sizes, min_time, json_path)
+        return
+    if sizes is None:
+        sizes = ",".join(str(n) for n in (PHYSICS_SIZES if backend == "mujoco" else DEFAULT_SIZES))
     ns = _sizes(sizes)
     with progress_bar("bench", len(ns)) as advance:
-        rows = run_bench(ns, min_time=min_time, progress=advance)
-    table = Table(title="one full control step (median), one process")
-    for col in ("N", "step", "per robot-step", "peak memory", "memory / robot"):
+        rows = run_bench(ns, min_time=min_time, progress=advance, backend=backend)
+    table = Table(title=f"one full control step (median), one process, {backend} world")
+    for col in ("N", "step", "per robot-step", "real-time factor", "peak memory", "memory / robot"):
         table.add_column(col, justify="right")
     for r in rows:
         step = r["step_s"]
         table.add_row(f"{r['N']:,}", f"{step * 1e3:.3f} ms", f"{r['ns_per_robot_step'] / 1e3:.4f} us",
-                      f"{r['peak_bytes'] / 2**20:.1f} MiB", f"{r['peak_bytes_per_robot']:.0f} B")
+                      f"{r['real_time_factor']:,.1f}", f"{r['peak_bytes'] / 2**20:.1f} MiB",
+                      f"{r['peak_bytes_per_robot']:.0f} B")
     console.print(table)
+    if backend == "mujoco":
+        console.print("real-time factor: simulated seconds per wall second (dt / step); MuJoCo's own memory "
+                      "is allocated in C and not counted above")
     big = [r for r in rows if r["N"] >= 10_000]
     if len(big) >= 2:
         n = np.array([r["N"] for r in big], dtype=float)
@@ -52,6 +74,59 @@ def bench(sizes: str, min_time: float, json_path: Path | None) -> None:
         console.print(f"memory ~ {slope:.0f} B x N + {icpt / 2**20:.1f} MiB (least squares over N >= 1e4)")
     if json_path:
         meta = {"python": platform.python_version(), "numpy": np.__version__, "machine": platform.machine(),
-                "processor": platform.processor()}
+                "processor": platform.processor(), "backend": backend}
+        if backend == "mujoco":
+            import mujoco
+
+            meta["mujoco"] = mujoco.__version__
+        json_path.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
+        console.print(f"wrote {json_path}")
+
+
+def _bench_camera(min_time: float, json_path: Path | None) -> None:
+    from skyherd.sim.bench import bench_camera
+
+    with console.status("timing the camera pipeline"):
+        r = bench_camera(min_time=max(min_time, 1.0))
+    table = Table(title=f"aerial camera: render + detect + estimate, {r['width']} x {r['height']}, "
+                        f"{r['robots']} robots, altitude {r['altitude']:.2f} m, one process")
+    for col in ("frames", "frames / s (median)", "mean", "best", "per frame", "RMS mu", "RMS theta", "RMS s1",
+                "RMS s2", "fewest seen"):
+        table.add_column(col, justify="right")
+    e = r["rms"]
+    table.add_row(str(r["frames"]), f"{r['fps']:.0f}", f"{r['fps_mean']:.0f}", f"{r['fps_best']:.0f}",
+                  f"{r['frame_ms']:.3f} ms", f"{e['mu'] * 1e3:.2f} mm",
+                  f"{e['theta']:.4f} rad", f"{e['s1']:.4f}", f"{e['s2']:.4f}", str(r["n_seen_min"]))
+    console.print(table)
+    console.print("errors: single frames (no filter) against phi of the true reference points, with sensor "
+                  "noise and the aerial robot's own pose error")
+    if json_path:
+        import cv2
+
+        meta = {"python": platform.python_version(), "numpy": np.__version__, "opencv": cv2.__version__,
+                "machine": platform.machine(), "processor": platform.processor()}
+        json_path.write_text(json.dumps({"meta": meta, "camera": r}, indent=2) + "\n")
+        console.print(f"wrote {json_path}")
+
+
+def _bench_avoidance(sizes: str | None, min_time: float, json_path: Path | None) -> None:
+    from skyherd.sim.bench import AVOIDANCE_SIZES, run_bench_avoidance
+
+    ns = _sizes(sizes) if sizes else AVOIDANCE_SIZES
+    with progress_bar("bench --avoidance", len(ns)) as advance:
+        rows = run_bench_avoidance(ns, min_time=min_time, progress=advance)
+    table = Table(title="full step with collision avoidance (mean, rebuilds included), dense packing, one process")
+    for col in ("N", "steps", "step", "per robot-step (wall)", "per robot-step (CPU)", "rebuilds",
+                "in danger", "acted"):
+        table.add_column(col, justify="right")
+    for r in rows:
+        table.add_row(f"{r['N']:,}", str(r["steps"]), f"{r['step_s'] * 1e3:.2f} ms",
+                      f"{r['ns_per_robot_step'] / 1e3:.4f} us", f"{r['cpu_ns_per_robot_step'] / 1e3:.4f} us",
+                      str(r["rebuilds"]), f"{100 * r['in_danger_fraction']:.1f}%", f"{100 * r['acted_fraction']:.2f}%")
+    console.print(table)
+    console.print("wall time is what a loaded machine gives; CPU time is this process's own (process_time)")
+    if json_path:
+        meta = {"python": platform.python_version(), "numpy": np.__version__, "machine": platform.machine(),
+                "processor": platform.processor(), "avoidance": True}
         json_path.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
         console.print(f"wrote {json_path}")

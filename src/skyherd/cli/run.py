@@ -16,10 +16,13 @@ from skyherd.sim.simulator import Simulation
 
 def scenario_from_options(spec: str, seed: int | None, robots: int | None, duration: float | None,
                           controller: str | None = None, law: str | None = None,
-                          v_min: float | None = None):
+                          v_min: float | None = None, backend: str | None = None,
+                          estimator: str | None = None):
     sc = load_scenario(spec)
     data = sc.model_dump()
-    for key, value in (("seed", seed), ("robots", robots), ("duration", duration)):
+    if estimator is not None:
+        data["estimator"] = estimator
+    for key, value in (("seed", seed), ("robots", robots), ("duration", duration), ("backend", backend)):
         if value is not None:
             data[key] = value
     if controller is not None:
@@ -45,23 +48,52 @@ def scenario_from_options(spec: str, seed: int | None, robots: int | None, durat
 @click.option("--law", type=click.Choice(["lyapunov", "eq11"]), default=None,
               help="How each ground robot evaluates the minimum-norm field.")
 @click.option("--v-min", type=float, default=None, help="Stepper minimum wheel speed, m/s.")
+@click.option("--backend", type=click.Choice(["kinematic", "mujoco"]), default=None,
+              help="World that simulates the robots: ideal kinematics, or SCARAB rigid bodies in MuJoCo "
+                   "(overrides the scenario; needs skyherd[physics]).")
+@click.option("--estimator", type=click.Choice(["truth", "tracker", "camera"]), default=None,
+              help="How the aerial robot estimates the abstract state: the truth, the overhead tracker, or its "
+                   "own camera (overrides the scenario; the camera needs skyherd[camera]).")
+@click.option("--render-camera", is_flag=True, default=False,
+              help="With --backend mujoco and --estimator camera: draw the camera's frames with MuJoCo's "
+                   "offscreen renderer (EGL or OSMesa) instead of synthetically.")
+@click.option("--no-avoidance", "no_avoidance", is_flag=True, default=False,
+              help="Turn collision avoidance off (it is on by default; docs/avoidance.md).")
+@click.option("--avoidance-method", type=click.Choice(["triads", "repulsion"]), default=None,
+              help="Null-space triads (default), or the plain pairwise repulsion baseline.")
 @click.option("--figures/--no-figures", default=True, show_default=True, help="Write the PNG figures.")
 @click.option("--animation/--no-animation", default=True, show_default=True, help="Write animation.gif.")
 def run(scenario: str, out: Path | None, seed: int | None, robots: int | None, duration: float | None,
         record_every: int, controller: str | None, law: str | None, v_min: float | None,
-        figures: bool, animation: bool) -> None:
+        backend: str | None, figures: bool, animation: bool, estimator: str | None = None,
+        render_camera: bool = False, no_avoidance: bool = False, avoidance_method: str | None = None) -> None:
     """Run SCENARIO (a built-in name or a TOML file) and write trajectory.npz, summary.json and figures.
 
     Built-in scenarios: sinusoid (25 robots, the paper's time-varying trajectory) and waypoints (4 robots,
     the paper's two way-points).
     """
-    sc = scenario_from_options(scenario, seed, robots, duration, controller, law, v_min)
+    sc = scenario_from_options(scenario, seed, robots, duration, controller, law, v_min, backend, estimator)
+    if render_camera:
+        data = sc.model_dump()
+        data["physics"]["render_camera"] = True
+        sc = parse_scenario(data, f"{scenario} with --render-camera")
+    if no_avoidance or avoidance_method is not None:
+        data = sc.model_dump()
+        if no_avoidance:
+            data["avoidance"]["enabled"] = False
+        if avoidance_method is not None:
+            data["avoidance"]["method"] = avoidance_method
+        sc = parse_scenario(data, f"{scenario} with avoidance options")
     out = out or Path("runs") / sc.name
     sim = Simulation(sc, record_every=record_every)
     with progress_bar(f"{sc.name}: {sc.robots} robots", sc.steps) as advance:
         result = sim.run(progress=advance)
     with console.status("writing figures" if figures else "writing"):
         paths = write_run(result, out, figures=figures, animation=animation)
+        if figures and sc.estimator != "truth":
+            from skyherd.viz.camera_figures import write_estimation_figures
+
+            paths[-1:-1] = write_estimation_figures(result, out)
     s = result.summary
     table = Table(title=f"{sc.name}: {sc.robots} robots, {sc.duration:g} s, seed {sc.seed}")
     table.add_column("MSE")
@@ -76,6 +108,30 @@ def run(scenario: str, out: Path | None, seed: int | None, robots: int | None, d
         f"min separation {s['min_separation']:.3f} m (2 epsilon = {2 * s['epsilon']:.2f} m), "
         f"collisions {s['collisions']}, broadcast {s['broadcast_bytes']} bytes, wall {s['wall_time']:.1f} s"
     )
+    if s.get("contacts") is not None:
+        console.print(f"physics ({s['backend']}): robot-robot contacts {s['contacts']} "
+                      f"({s['contact_pairs']} distinct pairs), real-time factor {sc.duration / s['wall_time']:.1f}")
+    est = s.get("estimation")
+    if est and sc.estimator != "truth":
+        rms = est["rms"]
+        console.print(
+            f"estimator {sc.estimator}: RMS error of a_est against phi(q) in the windows: mu {fmt(rms['mu'])} m, "
+            f"theta {fmt(rms['theta'])} rad (|s1 - s2| >= {est['theta_excluded_below']:g} (s1 + s2)), "
+            f"s1 {fmt(rms['s1'])}, s2 {fmt(rms['s2'])}; robots seen min {est['n_seen_min']} "
+            f"mean {est['n_seen_mean']:.1f}"
+        )
+    av = s.get("avoidance")
+    if av is not None:
+        if av["enabled"]:
+            console.print(f"avoidance {av['method']}: acted in {100 * av['acted_fraction']:.2f}% of robot-steps, "
+                          f"{av['triads_per_step']:.2f} triads per step, max |d phi u_hat| "
+                          f"{av['null_residual_max']:.1e} ({av['null_residual_rel_max']:.1e} of |u_hat|)")
+        else:
+            console.print("avoidance off")
+    if s.get("shape_raised_steps"):
+        console.print(f"[yellow]warning: the commanded shape was below the packing bound in "
+                      f"{s['shape_raised_steps']} steps and was raised to the admissible minimum "
+                      f"sqrt(s1 s2) = {s['admissible_min']:.4g} m^2[/]")
     console.print(f"wrote {len(paths)} files to {out}/: " + ", ".join(p.name for p in paths))
 
 

@@ -52,15 +52,26 @@ def ground_command(
     robot: DiffDrive = SCARAB,
     law: LawForm = "lyapunov",
     u_hat: Array | None = None,
+    *,
+    hold: ArrayLike | None = None,
 ) -> GroundCommand:
     """The whole per-robot chain for a robot's reference point q and heading unit vector, shapes (2,),
     or (N, 2) for many robots, each treated alone.
 
     u = u~ + u^ (Eq. 15), u~ the minimum-norm field at the robot's reference point (Eq. 11), mapped
     through Eq. 3 to (v, omega), then to wheel speeds under the motor limits.
+
+    ``hold`` (a bool, or (N,) bools): robots in danger of a collision (Eq. 12). They keep only the
+    non-compressive part of the field, mu_dot + A_+ (q - mu), so that the abstract term never brings two
+    of them closer (``skyherd.ground.avoidance``).
     """
     mu_dot, mat = field_of(broadcast, law)
     u_tilde = apply_field(q, broadcast.a[:2], mu_dot, mat)
+    if hold is not None and np.any(hold):
+        from skyherd.ground.avoidance import noncompressive_part
+
+        held = apply_field(q, broadcast.a[:2], mu_dot, noncompressive_part(mat))
+        u_tilde = np.where(np.asarray(hold, dtype=bool)[..., None], held, u_tilde)
     if u_hat is None:
         u_hat = np.zeros_like(u_tilde)
         u = u_tilde

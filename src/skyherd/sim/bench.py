@@ -4,6 +4,10 @@ A step is everything a real loop does: the aerial robot's abstraction of all ref
 controller and broadcast (encoded and decoded), every robot's law and motor mapping, and the world's
 integration. Memory is what numpy allocates for the team's state and one step's temporaries, measured
 with tracemalloc.
+
+``backend="mujoco"`` times the same step on the physics world (SCARAB rigid bodies, docs/physics.md), for
+teams of 4, 25 and 100 by default; its figure of merit is the real-time factor, simulated seconds per wall
+second (dt / step time). MuJoCo's own buffers are allocated in C and are not in the memory figures.
 """
 
 from __future__ import annotations
@@ -15,15 +19,21 @@ from typing import Any
 
 import numpy as np
 
-from skyherd.sim.scenario import load_scenario
+from skyherd.sim.scenario import load_scenario, parse_scenario
 from skyherd.sim.simulator import Simulation
 
 DEFAULT_SIZES = (25, 1_000, 10_000, 100_000, 1_000_000)
+PHYSICS_SIZES = (4, 25, 100)
+"""Team sizes timed by default on the mujoco backend."""
 
 
-def bench_step(n: int, min_time: float = 1.0, min_steps: int = 5) -> dict[str, Any]:
+def bench_step(n: int, min_time: float = 1.0, min_steps: int = 5, backend: str = "kinematic") -> dict[str, Any]:
     """Median wall time of ``Simulation.step(record=False)`` for n robots on the sinusoid scenario."""
-    sc = load_scenario("sinusoid").with_overrides(robots=n, duration=1e6)
+    sc = load_scenario("sinusoid").with_overrides(robots=n, duration=1e6, backend=backend)
+    data = sc.model_dump()
+    data["avoidance"]["enabled"] = False  # the core step; ``bench_avoidance`` times it with avoidance
+    data["avoidance"]["packing_bound"] = False  # the sinusoid's shape, as commanded, at every N
+    sc = parse_scenario(data, "bench")
     gc.collect()
     tracemalloc.start()
     base = tracemalloc.get_traced_memory()[0]
@@ -42,6 +52,8 @@ def bench_step(n: int, min_time: float = 1.0, min_steps: int = 5) -> dict[str, A
     med = float(np.median(times))
     return {
         "N": n,
+        "backend": backend,
+        "real_time_factor": sc.dt / med,
         "steps": len(times),
         "step_s": med,
         "step_min_s": float(np.min(times)),
@@ -53,10 +65,131 @@ def bench_step(n: int, min_time: float = 1.0, min_steps: int = 5) -> dict[str, A
 
 
 def run_bench(sizes: tuple[int, ...] = DEFAULT_SIZES, min_time: float = 1.0,
-              progress: Any = None) -> list[dict[str, Any]]:
+              progress: Any = None, backend: str = "kinematic") -> list[dict[str, Any]]:
     out = []
     for n in sizes:
-        out.append(bench_step(n, min_time=min_time))
+        out.append(bench_step(n, min_time=min_time, backend=backend))
+        if progress is not None:
+            progress(1)
+    return out
+
+
+def bench_camera(robots: int = 25, width: int = 640, height: int = 480, min_time: float = 2.0,
+                 min_frames: int = 50, seed: int = 0) -> dict[str, Any]:
+    """Frames per second of the camera's whole pipeline (render the markers, add sensor noise, detect,
+    back-project, the abstract state in the aerial robot's frame and in the world's), and its error.
+
+    The team starts as in the ``sinusoid`` scenario (a jittered grid, random headings), squeezed to the
+    trajectory's s2 / s1 so that its orientation is well defined, and every robot
+    takes a small random step each frame; the aerial robot hovers over the team at the altitude the policy
+    of Section IV-C chooses, turning to a random yaw each frame. The error is of single frames (the filter is
+    off) against phi of the true reference points, with the default sensor noise and pose error. ``fps`` is
+    one over the median frame time (robust to other load on the machine); ``fps_mean`` and ``fps_best``
+    are the mean rate and one over the fastest frame.
+    """
+    from skyherd.abstraction.ellipse import abstract_error
+    from skyherd.abstraction.phi import abstract_state
+    from skyherd.aerial.estimator import Observation
+    from skyherd.aerial.perception import make_perception_estimator
+    from skyherd.aerial.perception.altitude import fit_altitude
+    from skyherd.sim.scenario import parse_scenario
+    from skyherd.sim.simulator import initial_poses
+
+    data = load_scenario("sinusoid").model_dump()
+    data.update(robots=robots, seed=seed, estimator="camera")
+    data["perception"]["camera"].update(width=width, height=height)
+    data["perception"]["filter"]["kind"] = "none"
+    sc = parse_scenario(data, "camera bench")
+    robot = sc.robot.build()
+    est = make_perception_estimator("camera", sc, robot)
+    rng = np.random.default_rng([seed, 7])
+    pose = initial_poses(sc, rng)
+    pose[:, 1] *= np.sqrt(sc.trajectory.s2 / sc.trajectory.s1)  # the trajectory's shape, so theta is defined
+    heading = np.column_stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])])
+    q = pose[:, :2] + robot.offset * heading
+    a0 = abstract_state(q)
+    alt = sc.perception.altitude.build()
+    z = fit_altitude(a0, est.camera, alt, sc.perception.markers.height, a0[:2], 0.0)
+    aerial = np.array([a0[0], a0[1], z])
+    frames, errs, seen, times = 0, [], [], []
+    t_total = 0.0
+    while frames < min_frames or t_total < min_time:
+        q = q + rng.normal(0.0, 0.002, q.shape)
+        obs = Observation(frames * sc.dt, q, aerial, heading=heading, aerial_yaw=float(rng.uniform(-np.pi, np.pi)))
+        t0 = time.perf_counter()
+        e = est.estimate(obs)
+        times.append(time.perf_counter() - t0)
+        t_total += times[-1]
+        frames += 1
+        truth = abstract_state(q)
+        errs.append(abstract_error(e.a, truth))
+        seen.append(e.n_seen)
+    err = np.asarray(errs)
+    return {
+        "robots": robots,
+        "width": width,
+        "height": height,
+        "altitude": float(z),
+        "frames": frames,
+        "fps": 1.0 / float(np.median(times)),
+        "fps_mean": frames / t_total,
+        "fps_best": 1.0 / float(np.min(times)),
+        "frame_ms": float(np.median(times)) * 1e3,
+        "rms": {"mu": float(np.sqrt(np.mean(err[:, 0] ** 2 + err[:, 1] ** 2))),
+                "theta": float(np.sqrt(np.mean(err[:, 2] ** 2))),
+                "s1": float(np.sqrt(np.mean(err[:, 3] ** 2))),
+                "s2": float(np.sqrt(np.mean(err[:, 4] ** 2)))},
+        "n_seen_min": int(min(seen)),
+    }
+
+
+AVOIDANCE_SIZES = (1_000, 10_000, 100_000, 1_000_000)
+
+
+def bench_avoidance(n: int, min_time: float = 1.0, min_steps: int = 24) -> dict[str, Any]:
+    """Mean wall and CPU time of a full step with collision avoidance, dense packing (``crowd``: robots
+    2.2 epsilon apart, every neighbour in danger), for n robots.
+
+    The step includes the neighbour search (a Verlet list over a k-d tree, rebuilt when a robot has moved
+    half its skin), the triad rule and everything of ``bench_step``. The figure is the mean over all timed
+    steps, rebuilds included (a median would hide them).
+    """
+    data = load_scenario("crowd").model_dump()
+    data.update(robots=n, duration=1e6)
+    sim = Simulation(parse_scenario(data, "avoidance bench"))
+    sim.step(record=False)
+    rebuilds0 = sim.sensor.rebuilds
+    steps, wall, cpu = 0, 0.0, 0.0
+    acted = triads = pairs = 0
+    while steps < min_steps or wall < min_time:
+        t0, c0 = time.perf_counter(), time.process_time()
+        sim.step(record=False)
+        wall += time.perf_counter() - t0
+        cpu += time.process_time() - c0
+        steps += 1
+        av = sim.last_avoidance
+        acted += int(np.count_nonzero(np.any(av.u_hat != 0, axis=1)))
+        triads += int(av.lam.size)
+        pairs += int(np.count_nonzero(av.danger))
+    return {
+        "N": n,
+        "steps": steps,
+        "step_s": wall / steps,
+        "cpu_step_s": cpu / steps,
+        "ns_per_robot_step": wall / steps / n * 1e9,
+        "cpu_ns_per_robot_step": cpu / steps / n * 1e9,
+        "rebuilds": sim.sensor.rebuilds - rebuilds0,
+        "in_danger_fraction": pairs / (steps * n),
+        "acted_fraction": acted / (steps * n),
+        "triads_per_step": triads / steps,
+    }
+
+
+def run_bench_avoidance(sizes: tuple[int, ...] = AVOIDANCE_SIZES, min_time: float = 1.0,
+                        progress: Any = None) -> list[dict[str, Any]]:
+    out = []
+    for n in sizes:
+        out.append(bench_avoidance(n, min_time=min_time))
         if progress is not None:
             progress(1)
     return out

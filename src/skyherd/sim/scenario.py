@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from skyherd.aerial.controller import ControllerConfig
 from skyherd.aerial.flight import FlightConfig
+from skyherd.aerial.perception.config import PerceptionSection
 from skyherd.aerial.trajectory import Sinusoid, Trajectory, Waypoints
 from skyherd.errors import ScenarioError
 from skyherd.ground.robot import DiffDrive
@@ -127,6 +128,56 @@ class WaypointsSection(_Strict):
         return Waypoints(points=tuple(tuple(p) for p in self.points), hold=self.hold)
 
 
+class KeyframesSection(_Strict):
+    """Key abstract states (t, mu_x, mu_y, theta, s1, s2), eased between (``skyherd.aerial.keyframes``).
+
+    With ``shape_unit = "admissible"``, s1 and s2 are in units of the admissible minimum s_min of the
+    scenario's team (``skyherd.aerial.admissible``): a key with s1 = s2 = 1.2 is a circle 1.2 times the
+    smallest the team can fill, whatever N.
+    """
+
+    kind: Literal["keyframes"]
+    keys: list[tuple[float, float, float, float, float, float]] = Field(min_length=1)
+    shape_unit: Literal["m2", "admissible"] = "m2"
+
+    @field_validator("keys")
+    @classmethod
+    def _key_shapes(cls, keys: list[tuple[float, ...]]) -> list[tuple[float, ...]]:
+        for i, k in enumerate(keys):
+            _check_shape((k[4], k[5]), f"key {i}: s1, s2 (the 5th and 6th numbers)")
+        times = [k[0] for k in keys]
+        if any(b <= a for a, b in zip(times, times[1:])):
+            raise ValueError(f"key times must increase, got {times}")
+        return keys
+
+    def build(self, unit: float = 1.0) -> Trajectory:
+        from skyherd.aerial.keyframes import Keyframes
+
+        return Keyframes(tuple((k[0], k[1], k[2], k[3], k[4] * unit, k[5] * unit) for k in self.keys))
+
+
+class AvoidanceSection(_Strict):
+    """Collision avoidance in the null space of d phi (``skyherd.ground.avoidance``); delta is top-level."""
+
+    enabled: bool = True
+    method: Literal["triads", "repulsion"] = "triads"
+    """``repulsion`` is the baseline: plain pairwise repulsion, not projected on the null space."""
+    alpha: Positive = 1.0
+    """Gain of Eq. 19, 1/s."""
+    third_radius: Positive | None = None
+    """rho, m: a pair's third is chosen within it of the pair's midpoint [default 2 (2 eps + delta)]."""
+    third_clearance: NonNegative = 0.02
+    """m: the third must be at least 2 eps + delta + this from both robots of the pair."""
+    sensing_radius: Positive | None = None
+    """m; at least what the rule needs [default: that minimum, 5 (2 eps + delta)]."""
+    speed_cap: Positive = 0.1
+    """Largest speed one triad gives one robot, m/s."""
+    skin: NonNegative = 0.1
+    """Verlet skin of the simulated neighbour sensor, m (speed only, never the result)."""
+    packing_bound: bool = True
+    """Raise a commanded shape below the admissible minimum for the counted N (also without avoidance)."""
+
+
 class AerialSection(_Strict):
     gains: tuple[Positive, Positive, Positive] = (1.0, 1.0, 1.0)
     z_des: Positive = 3.0
@@ -163,9 +214,11 @@ class PhysicsSection(_Strict):
     battery_x: float = _BODY.battery_x
     wheel_mass: Positive = _BODY.wheel_mass
     caster_x: float = _BODY.caster_x
+    render_camera: bool = False
+    """Draw the camera estimator's frames with MuJoCo's offscreen renderer instead of synthetically."""
 
     def build(self) -> ScarabBody:
-        return ScarabBody(**self.model_dump())
+        return ScarabBody(**self.model_dump(exclude={"render_camera"}))
 
 
 class Scenario(_Strict):
@@ -177,21 +230,28 @@ class Scenario(_Strict):
     dt: Positive = 0.02
     seed: Annotated[int, Field(ge=0)] = 0
     delta: NonNegative = 0.05
-    estimator: Literal["truth"] = "truth"
+    estimator: Literal["truth", "tracker", "camera"] = "truth"
     """How the aerial robot estimates a (see ``skyherd.aerial.estimator.make_estimator``)."""
     backend: Literal["kinematic", "mujoco"] = "kinematic"
     """Which world simulates the robots (see ``skyherd.world.make_world``)."""
     start: StartConfig = StartConfig()
     robot: RobotConfig = RobotConfig()
     controller: ControllerSection = ControllerSection()
-    trajectory: Annotated[Union[SinusoidSection, WaypointsSection], Field(discriminator="kind")]
+    trajectory: Annotated[Union[SinusoidSection, WaypointsSection, KeyframesSection], Field(discriminator="kind")]
+    avoidance: AvoidanceSection = AvoidanceSection()
     aerial: AerialSection = AerialSection()
     metrics: MetricsSection = MetricsSection()
+    perception: PerceptionSection = PerceptionSection()
+    """The tracker, camera, filter and altitude policy (``skyherd.aerial.perception``)."""
     physics: PhysicsSection = PhysicsSection()
 
     @model_validator(mode="after")
     def _physical_body(self) -> "Scenario":
         """With the mujoco backend, the SCARAB body must be buildable and dt a whole number of timesteps."""
+        if self.physics.render_camera and (self.backend != "mujoco" or self.estimator != "camera"):
+            raise ValueError("physics.render_camera renders the camera estimator's frames in MuJoCo: it needs "
+                             f"backend = \"mujoco\" and estimator = \"camera\" (got {self.backend!r}, "
+                             f"{self.estimator!r})")
         if self.backend != "mujoco":
             return self
         try:
@@ -214,6 +274,15 @@ class Scenario(_Strict):
         return n
 
     @model_validator(mode="after")
+    def _avoidance_reach(self) -> "Scenario":
+        """The avoidance section must give the rule the sensing radius it needs (docs/avoidance.md)."""
+        try:
+            self.avoidance_config()
+        except ScenarioError as err:
+            raise ValueError(str(err)) from None
+        return self
+
+    @model_validator(mode="after")
     def _steps(self) -> "Scenario":
         if self.dt > self.duration:
             raise ValueError(f"dt ({self.dt}) is longer than the run ({self.duration})")
@@ -222,6 +291,31 @@ class Scenario(_Strict):
                 f"start.poses lists {len(self.start.poses or [])} robots but robots = {self.robots}"
             )
         return self
+
+    def avoidance_config(self, robot: DiffDrive | None = None) -> "AvoidanceConfig":
+        """The avoidance rule's parameters for this scenario's robot and delta."""
+        from skyherd.ground.avoidance import AvoidanceConfig
+
+        av = self.avoidance
+        eps = (robot or self.robot.build()).epsilon
+        return AvoidanceConfig(epsilon=eps, delta=self.delta, alpha=av.alpha, third_radius=av.third_radius,
+                               sensing_radius=av.sensing_radius, speed_cap=av.speed_cap, method=av.method,
+                               third_clearance=av.third_clearance)
+
+    def packing_radius(self, robot: DiffDrive | None = None) -> float:
+        """rho = epsilon + delta / 2 of the shape admissibility bound."""
+        return (robot or self.robot.build()).epsilon + 0.5 * self.delta
+
+    def build_trajectory(self, robot: DiffDrive | None = None) -> Trajectory:
+        """a_des(t); keys in admissible units are scaled by s_min of this team."""
+        if isinstance(self.trajectory, KeyframesSection):
+            unit = 1.0
+            if self.trajectory.shape_unit == "admissible":
+                from skyherd.aerial.admissible import admissible_min
+
+                unit = admissible_min(self.robots, self.packing_radius(robot))
+            return self.trajectory.build(unit)
+        return self.trajectory.build()
 
     @property
     def steps(self) -> int:
@@ -244,7 +338,7 @@ def builtin_names() -> tuple[str, ...]:
 def _format_errors(err: ValidationError, source: str) -> str:
     lines = []
     for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"] if not (isinstance(p, str) and p in ("sinusoid", "waypoints")))
+        loc = ".".join(str(p) for p in e["loc"] if not (isinstance(p, str) and p in ("sinusoid", "waypoints", "keyframes")))
         msg = e["msg"].removeprefix("Value error, ")
         got = e.get("input")
         shown = "" if isinstance(got, dict) or e["type"] == "missing" else f" (got {got!r})"

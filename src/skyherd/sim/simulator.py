@@ -9,6 +9,7 @@ robot flies towards the team's mean.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -20,15 +21,24 @@ from skyherd.aerial.broadcast import Broadcast
 from skyherd.aerial.controller import AbstractController
 from skyherd.aerial.estimator import Estimator, Observation, TruthEstimator, make_estimator
 from skyherd.aerial.flight import AerialRobot
+from skyherd.aerial.perception import make_altitude_policy
+from skyherd.aerial.perception.accuracy import estimation_summary
 from skyherd.aerial.trajectory import Trajectory
+from skyherd.aerial.admissible import admissible_command, admissible_min
+from skyherd.ground.avoidance import AvoidanceResult, avoidance_from_pairs, null_space_residual
 from skyherd.ground.controller import ground_command
 from skyherd.ground.robot import DiffDrive
 from skyherd.sim import metrics
 from skyherd.sim.scenario import Scenario
 from skyherd.transport.inprocess import InProcessBus
 from skyherd.world import make_world
+from skyherd.world.neighbours import NeighbourSensor
 
 Array = NDArray[np.float64]
+
+
+class ShapeRaisedWarning(UserWarning):
+    """The operator commanded a shape too small for the team; the aerial robot raised it."""
 
 
 def initial_poses(scenario: Scenario, rng: np.random.Generator) -> Array:
@@ -76,26 +86,56 @@ class Simulation:
             raise ValueError("record_every must be at least 1")
         self.scenario = scenario
         self.robot = scenario.robot.build()
-        self.trajectory: Trajectory = scenario.trajectory.build()
+        self.trajectory: Trajectory = scenario.build_trajectory(self.robot)
         self.controller = AbstractController(scenario.controller.build(self.robot))
         self.law = scenario.controller.law
         rng = np.random.default_rng(scenario.seed)
         self.world = make_world(scenario, initial_poses(scenario, rng), self.robot)
         self.aerial = AerialRobot(scenario.aerial.build())
-        self.estimator: Estimator = estimator or make_estimator(scenario.estimator)
+        self.estimator: Estimator = estimator or make_estimator(scenario.estimator, scenario=scenario,
+                                                                robot=self.robot)
+        if scenario.physics.render_camera:  # the camera's frames drawn by MuJoCo from the physics scene
+            from skyherd.world.physics.camera import attach_renderer
+
+            attach_renderer(self.estimator, self.world)
+        self.altitude = make_altitude_policy(scenario)
+        """Section IV-C's z_des(a) policy, or None for the aerial section's fixed z_des."""
         self.truth = TruthEstimator()
         self.bus = InProcessBus()
         self.record_every = record_every
+        self.avoidance = scenario.avoidance_config(self.robot) if scenario.avoidance.enabled else None
+        """The avoidance rule (Section III-B), or None with avoidance off."""
+        # the pairs in danger (Eq. 12); everything else the rule needs follows from them and the positions
+        self.sensor = NeighbourSensor(self.avoidance.danger if self.avoidance else 1.0, scenario.avoidance.skin)
+        self.last_avoidance: AvoidanceResult | None = None
+        self.shape_raised = 0
+        """Steps in which the commanded shape was below the packing bound and was raised."""
         self.k = 0
         self.t = 0.0
 
     def step(self, record: bool = True) -> dict[str, Any] | None:
         """One control period. With ``record``, returns what was observed, decided and broadcast in it."""
         q = self.world.q
-        obs = Observation(self.t, q, self.aerial.position)
+        yaw = self.scenario.perception.aerial_yaw(self.t)
+        obs = Observation(self.t, q, self.aerial.position, heading=self.world.heading, aerial_yaw=yaw)
         est = self.estimator.estimate(obs)
         a_des, a_dot_des = self.trajectory(self.t)
-        a_b, a_dot = self.controller.command(est.a, a_des, a_dot_des)
+        has_est = bool(np.all(np.isfinite(est.a)))
+        if has_est:
+            a_cmd, a_dot_cmd = a_des, a_dot_des
+            if self.scenario.avoidance.packing_bound:
+                a_cmd, a_dot_cmd, raised = admissible_command(
+                    np.asarray(a_des, dtype=float), np.asarray(a_dot_des, dtype=float), int(est.n_seen),
+                    self.scenario.packing_radius(self.robot))
+                if raised:
+                    if self.shape_raised == 0:
+                        warnings.warn(f"t = {self.t:g} s: commanded shape below the packing bound for "
+                                      f"{est.n_seen} robots; raised to the admissible minimum",
+                                      ShapeRaisedWarning, stacklevel=2)
+                    self.shape_raised += 1
+            a_b, a_dot = self.controller.command(est.a, a_cmd, a_dot_cmd)
+        else:  # nothing seen yet (a camera below or beside the team): hold the team still
+            a_b, a_dot = np.asarray(a_des, dtype=float), np.zeros(5)
         self.bus.publish(Broadcast(stamp=self.t, a=a_b, a_dot=a_dot, seq=self.k))
         msg = self.bus.latest()
         out = None
@@ -106,24 +146,39 @@ class Simulation:
                 "n_seen": est.n_seen, "u_tilde": np.empty((self.world.n, 2)), "u_hat": np.zeros((self.world.n, 2)),
                 "wheels": np.empty((self.world.n, 2)),
             }
-        self._drive(msg, out)
-        self.aerial.step(est.a[:2], self.scenario.dt)
+        u_hat = hold = None
+        if self.avoidance is not None:
+            # every robot senses its neighbours at the pre-step positions, before any block moves
+            q0 = self.world.q
+            res = avoidance_from_pairs(q0, self.sensor.pairs(q0), self.avoidance, exact=True)
+            u_hat, hold = res.u_hat, res.danger
+            self.last_avoidance = res
+        self._drive(msg, out, u_hat, hold)
+        z_des = None
+        if self.altitude is not None:
+            z_des = self.altitude.z_des(est.a, est.n_seen, getattr(self.estimator, "n_cut", 0),
+                                        self.aerial.position, yaw)
+        self.aerial.step(est.a[:2] if has_est else self.aerial.position[:2], self.scenario.dt, z_des=z_des)
         if hasattr(self.world, "set_aerial"):  # a physics world carries the aerial robot as a mocap body
             self.world.set_aerial(self.aerial.position)
         self.k += 1
         self.t = self.k * self.scenario.dt
         return out
 
-    def _drive(self, msg: Broadcast, rec: dict[str, Any] | None) -> None:
+    def _drive(self, msg: Broadcast, rec: dict[str, Any] | None, u_hat: Array | None = None,
+               hold: NDArray[np.bool_] | None = None) -> None:
         """Every ground robot's law and the world's step, block by block.
 
-        A robot's command depends only on its own state and the broadcast, so blocks are independent; blocks
-        of ``BLOCK`` robots keep the per-robot arithmetic in cache.
+        A robot's command depends only on its own state, the broadcast and (with avoidance) its u_hat and
+        in-danger flag, which ``step`` computed for every robot from the pre-step positions; so blocks are
+        independent. Blocks of ``BLOCK`` robots keep the per-robot arithmetic in cache.
         """
         world, n = self.world, self.world.n
         for start in range(0, n, BLOCK):
             rows = slice(start, min(start + BLOCK, n))
-            cmd = ground_command(world.q[rows], world.heading[rows], msg, self.robot, self.law)
+            cmd = ground_command(world.q[rows], world.heading[rows], msg, self.robot, self.law,
+                                 None if u_hat is None else u_hat[rows],
+                                 hold=None if hold is None else hold[rows])
             if rec is not None:
                 rec["u_tilde"][rows] = cmd.u_tilde
                 rec["u_hat"][rows] = cmd.u_hat
@@ -139,12 +194,25 @@ class Simulation:
         t_all = np.empty(steps)
         a_all = np.empty((steps, 5))
         des_all = np.empty((steps, 5))
+        est_all = np.empty((steps, 5))
+        seen_all = np.empty(steps)
         eps2 = 2 * self.robot.epsilon
         min_sep, collisions = np.inf, 0
+        acted, triads, resid, resid_rel = 0, 0, 0.0, 0.0
         wall0 = time.perf_counter()
         for k in range(steps):
             out = self.step()
+            av = self.last_avoidance
+            if av is not None:
+                moved = int(np.count_nonzero(np.any(av.u_hat != 0, axis=1)))
+                acted += moved
+                triads += int(av.lam.size)
+                if moved:
+                    r = float(np.linalg.norm(null_space_residual(out["q"], av.u_hat)))
+                    resid = max(resid, r)
+                    resid_rel = max(resid_rel, r / float(np.linalg.norm(av.u_hat)))
             t_all[k], a_all[k], des_all[k] = out["t"], out["a"], out["a_des"]
+            est_all[k], seen_all[k] = out["a_est"], out["n_seen"]
             nn = metrics.nearest_neighbour_distances(out["q"])
             min_sep = min(min_sep, float(nn.min()))
             collisions += int(np.count_nonzero(nn < eps2))
@@ -184,5 +252,21 @@ class Simulation:
             "contact_pairs": len(self.world.contact_pairs) if hasattr(self.world, "contact_pairs") else None,
             "broadcast_bytes": self.bus.bytes_sent // max(self.bus.sent, 1),
             "wall_time": wall,
+            "estimation": estimation_summary(t_all, a_all, est_all, seen_all, windows),
+            "avoidance": {
+                "enabled": self.avoidance is not None,
+                "method": sc.avoidance.method if self.avoidance is not None else None,
+                "alpha": sc.avoidance.alpha,
+                "sensing_radius": self.avoidance.radius if self.avoidance is not None else None,
+                # fraction of robot-steps with u_hat != 0, and triads acting per step
+                "acted_fraction": acted / (steps * sc.robots),
+                "triads_per_step": triads / steps,
+                # |(mu_dot, Sigma_dot)| of u_hat alone: zero in exact arithmetic (null space of d phi)
+                "null_residual_max": resid,
+                "null_residual_rel_max": resid_rel,
+                "neighbour_rebuilds": self.sensor.rebuilds,
+            },
+            "shape_raised_steps": self.shape_raised,
+            "admissible_min": admissible_min(sc.robots, sc.packing_radius(self.robot)),
         }
         return RunResult(sc, self.robot, arrays, summary, windows)

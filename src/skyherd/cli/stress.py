@@ -1,0 +1,92 @@
+"""``skyherd stress``: collision avoidance under stress, against no avoidance and plain repulsion."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+from rich.table import Table
+
+from skyherd.cli import cli
+from skyherd.cli.common import console, fmt, progress_bar
+from skyherd.sim.scenario import load_scenario
+from skyherd.sim.stress import MODES, aggregate, mse_ratio, run_stress
+
+
+def _ints(text: str) -> tuple[int, ...]:
+    try:
+        sizes = tuple(int(float(s)) for s in text.split(","))
+    except ValueError:
+        raise click.BadParameter(f"expected a comma-separated list of team sizes, got {text!r}") from None
+    if min(sizes) < 3:
+        raise click.BadParameter("every team needs at least 3 robots")
+    return sizes
+
+
+@cli.command()
+@click.option("--trials", type=click.IntRange(min=1), default=100, show_default=True,
+              help="Seeded trials per scenario and team size.")
+@click.option("--robots", "robots", default="25,100,1000", show_default=True,
+              help="Team sizes, comma-separated.")
+@click.option("--scenarios", "scenarios", default="crowd,sinusoid", show_default=True,
+              help="Scenarios, comma-separated (built-in names or TOML files).")
+@click.option("--modes", "modes", default=",".join(MODES), show_default=True,
+              help="triads (avoidance), none (--no-avoidance), repulsion (baseline not in the null space).")
+@click.option("--duration", type=float, default=None, help="Seconds per run (overrides the scenarios).")
+@click.option("--min-shape", type=float, default=2.0, show_default=True,
+              help="Scale a sinusoid's shape up to this many times the admissible minimum of the team's N "
+                   "(0: keep it as written, and the packing bound raises it to the minimum).")
+@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None)
+@click.option("--backend", type=click.Choice(["kinematic", "mujoco"]), default=None,
+              help="World of the runs (overrides the scenarios): ideal kinematics, or SCARAB rigid bodies in "
+                   "MuJoCo, which also counts the bodies' contacts.")
+def stress(trials: int, robots: str, scenarios: str, modes: str, duration: float | None,
+           json_path: Path | None, backend: str | None = None, min_shape: float = 2.0) -> None:
+    """Seeded trials with avoidance, without it, and with plain repulsion: collisions, the smallest
+    separation (units of 2 epsilon), the abstract-state MSE, max |d phi u_hat| and how often avoidance acted."""
+    sizes = _ints(robots)
+    names = tuple(s for s in scenarios.split(",") if s)
+    for name in names:
+        load_scenario(name)
+    mode_list = tuple(m for m in modes.split(",") if m)
+    bad = [m for m in mode_list if m not in MODES]
+    if bad:
+        raise click.BadParameter(f"unknown mode(s) {', '.join(bad)}; choose from {', '.join(MODES)}")
+    total = len(names) * len(sizes) * trials * len(mode_list)
+    with progress_bar("stress", total) as advance:
+        results = run_stress(names, sizes, trials, mode_list, duration, advance, backend=backend,
+                             min_shape=min_shape or None)
+    rows = aggregate(results)
+    table = Table(title=f"stress: {trials} trial(s) per row, seeds 0..{trials - 1}")
+    for col in ("scenario", "N", "shape x", "mode", "collisions", "trials w/ coll.", "min sep / 2eps", "xy MSE",
+                "theta MSE", "shape MSE", "max |dphi u^|", "acted", "shape raised", "wall"):
+        table.add_column(col, justify="right")
+    for r in rows:
+        coll = f"[green]{r['collisions']}[/]" if r["collisions"] == 0 else f"[red]{r['collisions']}[/]"
+        table.add_row(r["scenario"], str(r["N"]), f"{r['shape_scale']:.2f}", r["mode"], coll, str(r["trials_with_collisions"]),
+                      f"{r['min_separation_2eps']:.3f}", fmt(r["mse"]["xy"]), fmt(r["mse"]["theta"]),
+                      fmt(r["mse"]["shape"]), f"{r['null_residual_max']:.1e}",
+                      f"{100 * r['acted_fraction']:.2f}%", str(r["shape_raised_steps"]), f"{r['wall_time']:.0f} s")
+    console.print(table)
+    if any(r.get("contacts") is not None for r in rows):
+        console.print("robot-robot contacts in the physics ((control period, pair) touching): " + ", ".join(
+            f"{r['scenario']}/{r['N']}/{r['mode']} {r['contacts']}" for r in rows if r.get("contacts") is not None))
+    ratios = {}
+    for name in names:
+        for n in sizes:
+            ratio = mse_ratio(rows, name, n)
+            if ratio is not None:
+                ratios[f"{name}/{n}"] = ratio
+                within = all(v <= 1.10 for v in ratio.values())
+                console.print(f"{name}, N = {n}: MSE with avoidance / without: xy {ratio['xy']:.3f}, "
+                              f"theta {ratio['theta']:.3f}, shape {ratio['shape']:.3f} "
+                              + ("[green](within 10%)[/]" if within else "[yellow](not within 10%)[/]"))
+    console.print("collisions: robot-steps with a neighbour closer than 2 epsilon; |dphi u^|: "
+                  "|(mu_dot, Sigma_dot)| of u_hat alone; shape x: the sinusoid's shape scale (--min-shape); "
+                  "shape raised: steps in which the commanded shape was "
+                  "below the packing bound and was raised")
+    if json_path:
+        json_path.write_text(json.dumps({"trials": trials, "rows": rows, "mse_ratio": ratios,
+                                         "runs": results}, indent=2) + "\n")
+        console.print(f"wrote {json_path}")

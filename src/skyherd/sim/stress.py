@@ -1,0 +1,120 @@
+"""Stress trials of collision avoidance: the same seeded runs with the triad rule, without avoidance, and
+with plain pairwise repulsion (the baseline that is not in the null space of d phi).
+
+A trial is one run of a scenario at one team size and seed. Per trial: collisions (robot-steps in which a
+reference point is closer than 2 epsilon to another), the smallest separation in units of 2 epsilon, the
+abstract-state MSE, the largest |(mu_dot, Sigma_dot)| of u_hat, and the fraction of robot-steps in which
+avoidance acted.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any, Callable
+
+import numpy as np
+
+from skyherd.aerial.admissible import admissible_min
+from skyherd.sim.scenario import load_scenario, parse_scenario
+from skyherd.sim.simulator import ShapeRaisedWarning, Simulation
+
+MODES = ("triads", "none", "repulsion")
+"""Avoidance by the null-space triads, no avoidance, and the plain repulsion baseline."""
+
+
+def stress_trial(scenario: str, n: int, seed: int, mode: str, duration: float | None = None,
+                 backend: str | None = None, min_shape: float | None = 2.0) -> dict[str, Any]:
+    """One seeded run of ``scenario`` with n robots in one of ``MODES`` (on ``backend``, if given, else the
+    scenario's world).
+
+    ``min_shape``: a sinusoid whose constant shape is below ``min_shape`` times the admissible minimum of n
+    robots is scaled up to it (same aspect), so that the runs with and without avoidance compare two
+    physical runs; None keeps the shape as written (the packing bound then raises it to s_min).
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    data = load_scenario(scenario).model_dump()
+    data.update(robots=n, seed=seed)
+    if duration is not None:
+        data["duration"] = duration
+    data["avoidance"]["enabled"] = mode != "none"
+    scale = 1.0
+    if min_shape is not None and data["trajectory"]["kind"] == "sinusoid":
+        tr = data["trajectory"]
+        rho = load_scenario(scenario).packing_radius()
+        scale = max(1.0, min_shape * admissible_min(n, rho) / float(np.sqrt(tr["s1"] * tr["s2"])))
+        tr["s1"], tr["s2"] = tr["s1"] * scale, tr["s2"] * scale
+    if backend is not None:
+        data["backend"] = backend
+    if mode == "repulsion":
+        data["avoidance"]["method"] = "repulsion"
+    sc = parse_scenario(data, f"{scenario} stress trial")
+    sim = Simulation(sc, record_every=max(1, sc.steps))
+    with warnings.catch_warnings():  # counted in shape_raised_steps instead
+        warnings.simplefilter("ignore", ShapeRaisedWarning)
+        s = sim.run().summary
+    return {
+        "scenario": scenario, "N": n, "seed": seed, "mode": mode, "shape_scale": scale,
+        "collisions": s["collisions"],
+        "min_separation_2eps": s["min_separation"] / (2 * s["epsilon"]),
+        "mse": s["mse"],
+        "null_residual_max": s["avoidance"]["null_residual_max"],
+        "null_residual_rel_max": s["avoidance"]["null_residual_rel_max"],
+        "acted_fraction": s["avoidance"]["acted_fraction"],
+        "shape_raised_steps": s["shape_raised_steps"],
+        "wall_time": s["wall_time"],
+        "backend": sc.backend,
+        "contacts": s.get("contacts"),
+    }
+
+
+def aggregate(trials: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (scenario, N, mode): totals, worst cases and mean MSE over the trials."""
+    groups: dict[tuple[str, int, str], list[dict[str, Any]]] = {}
+    for t in trials:
+        groups.setdefault((t["scenario"], t["N"], t["mode"]), []).append(t)
+    rows = []
+    for (scenario, n, mode), ts in groups.items():
+        rows.append({
+            "scenario": scenario, "N": n, "mode": mode, "trials": len(ts),
+            "collisions": int(sum(t["collisions"] for t in ts)),
+            "trials_with_collisions": int(sum(t["collisions"] > 0 for t in ts)),
+            "min_separation_2eps": float(min(t["min_separation_2eps"] for t in ts)),
+            "mse": {k: float(np.mean([t["mse"][k] for t in ts])) for k in ("xy", "theta", "shape")},
+            "null_residual_max": float(max(t["null_residual_max"] for t in ts)),
+            "null_residual_rel_max": float(max(t["null_residual_rel_max"] for t in ts)),
+            "acted_fraction": float(np.mean([t["acted_fraction"] for t in ts])),
+            "shape_raised_steps": int(sum(t["shape_raised_steps"] for t in ts)),
+            "wall_time": float(sum(t["wall_time"] for t in ts)),
+            "shape_scale": float(ts[0].get("shape_scale", 1.0)),
+            "contacts": (None if any(t.get("contacts") is None for t in ts)
+                         else int(sum(t["contacts"] for t in ts))),
+        })
+    return rows
+
+
+def mse_ratio(rows: list[dict[str, Any]], scenario: str, n: int) -> dict[str, float] | None:
+    """MSE with the triads over MSE without avoidance, per component (None if either is missing)."""
+    by = {r["mode"]: r for r in rows if r["scenario"] == scenario and r["N"] == n}
+    if "triads" not in by or "none" not in by:
+        return None
+    out = {}
+    for k in ("xy", "theta", "shape"):
+        a, b = by["triads"]["mse"][k], by["none"]["mse"][k]
+        out[k] = float(a / b) if b > 0 else (1.0 if a == b else float("inf"))
+    return out
+
+
+def run_stress(scenarios: tuple[str, ...], sizes: tuple[int, ...], trials: int, modes: tuple[str, ...] = MODES,
+               duration: float | None = None, progress: Callable[[int], None] | None = None,
+               backend: str | None = None, min_shape: float | None = 2.0) -> list[dict[str, Any]]:
+    """Every (scenario, N, seed, mode) trial; seeds 0 .. trials - 1."""
+    out = []
+    for scenario in scenarios:
+        for n in sizes:
+            for seed in range(trials):
+                for mode in modes:
+                    out.append(stress_trial(scenario, n, seed, mode, duration, backend, min_shape))
+                    if progress is not None:
+                        progress(1)
+    return out

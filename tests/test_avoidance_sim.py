@@ -1,0 +1,173 @@
+"""Avoidance in the simulator and on the command line: on by default, ``--no-avoidance``, u_hat recorded
+in the null space, the crowd scenario, the packing bound's warning and count, ``skyherd stress``."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from skyherd.abstraction.phi import jacobian
+from skyherd.cli import cli
+from skyherd.cli import bench, run, stress  # noqa: F401  (register commands)
+from skyherd.sim.scenario import load_scenario, parse_scenario
+from skyherd.sim.simulator import ShapeRaisedWarning, Simulation
+from skyherd.sim.stress import aggregate, mse_ratio, stress_trial
+
+
+def crowd(n: int = 25, duration: float = 12.0, **avoidance: object):
+    data = load_scenario("crowd").model_dump()
+    data.update(robots=n, duration=duration)
+    data["avoidance"].update(avoidance)
+    return parse_scenario(data, "test")
+
+
+def test_avoidance_is_on_by_default() -> None:
+    for name in ("sinusoid", "waypoints", "crowd"):
+        assert load_scenario(name).avoidance.enabled
+
+
+def test_crowd_starts_packed_in_danger_and_keeps_clear() -> None:
+    sim = Simulation(crowd(25, 12.0))
+    res = sim.run()
+    q0 = res.arrays["q"][0]
+    d = np.linalg.norm(q0[:, None] - q0[None], axis=2) + np.eye(q0.shape[0]) * 9
+    assert 0.40 < d.min() < 2.2 * 0.2 + 0.02  # about 2.2 epsilon apart
+    assert res.summary["collisions"] == 0
+    assert res.summary["min_separation"] >= 2 * res.summary["epsilon"]
+    uh = res.arrays["u_hat"]
+    moved = [k for k in range(uh.shape[0]) if np.any(uh[k])]
+    assert moved, "avoidance never acted on a packed start"
+    for k in moved[:40]:
+        u = uh[k]
+        assert np.linalg.norm(jacobian(res.arrays["q"][k]) @ u.ravel()) <= 1e-9 * np.linalg.norm(u)
+    av = res.summary["avoidance"]
+    assert av["enabled"] and av["acted_fraction"] > 0 and av["null_residual_rel_max"] < 1e-9
+
+
+def squeeze(enabled: bool, method: str = "triads"):
+    """The packed crowd commanded to 0.7 of its admissible minimum in 10 s, the packing bound off."""
+    data = load_scenario("crowd").model_dump()
+    data.update(robots=25, duration=14.0)
+    data["trajectory"]["keys"] = [[0.0, 0, 0, 0, 1.2, 1.2], [10.0, 0, 0, 0, 0.7, 0.7]]
+    data["avoidance"].update(enabled=enabled, method=method, packing_bound=False)
+    return parse_scenario(data, "squeeze")
+
+
+def test_avoidance_wins_when_the_abstract_command_drives_robots_together() -> None:
+    on = Simulation(squeeze(True)).run().summary
+    res = Simulation(squeeze(False)).run()
+    assert not np.any(res.arrays["u_hat"])
+    assert res.summary["avoidance"]["enabled"] is False
+    assert res.summary["collisions"] > 0
+    assert on["collisions"] == 0 and on["min_separation"] >= 0.40
+
+
+def test_a_shape_below_the_packing_bound_is_raised_with_a_warning_and_counted() -> None:
+    data = load_scenario("sinusoid").model_dump()
+    data.update(duration=1.0)
+    data["trajectory"].update(s1=0.05, s2=0.04)
+    sim = Simulation(parse_scenario(data, "test"))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        summary = sim.run().summary
+    assert any(issubclass(w.category, ShapeRaisedWarning) for w in caught)
+    assert summary["shape_raised_steps"] == sim.scenario.steps
+    assert summary["admissible_min"] == pytest.approx(25 * 0.225**2 / (4 * np.pi / (2 * np.sqrt(3))))
+    fine = Simulation(load_scenario("sinusoid").with_overrides(duration=1.0)).run().summary
+    assert fine["shape_raised_steps"] == 0
+
+
+def test_crowd_shapes_scale_with_the_team() -> None:
+    small, big = crowd(25), crowd(400)
+    a_small = small.build_trajectory()(100.0)[0]
+    a_big = big.build_trajectory()(100.0)[0]
+    np.testing.assert_allclose(a_big[3:] / a_small[3:], 400 / 25)
+
+
+def test_stress_trial_and_aggregate() -> None:
+    runs = [stress_trial("crowd", 9, 0, mode, duration=3.0) for mode in ("triads", "none", "repulsion")]
+    rows = aggregate(runs)
+    assert {r["mode"] for r in rows} == {"triads", "none", "repulsion"}
+    assert all(r["trials"] == 1 for r in rows)
+    assert runs[1]["null_residual_max"] == 0 and runs[1]["acted_fraction"] == 0
+    ratio = mse_ratio(rows, "crowd", 9)
+    assert ratio is not None and set(ratio) == {"xy", "theta", "shape"}
+
+
+def invoke(*args: str):
+    return CliRunner().invoke(cli, list(args), catch_exceptions=True)
+
+
+def test_cli_run_no_avoidance(tmp_path: Path) -> None:
+    r = invoke("run", "crowd", "--robots", "9", "--duration", "1", "--no-figures", "--no-avoidance",
+               "--out", str(tmp_path / "a"))
+    assert r.exit_code == 0, r.output
+    s = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert s["avoidance"]["enabled"] is False and "shape_raised_steps" in s
+    r = invoke("run", "crowd", "--robots", "9", "--duration", "1", "--no-figures", "--out", str(tmp_path / "b"))
+    assert r.exit_code == 0, r.output
+    assert json.loads((tmp_path / "b" / "summary.json").read_text())["avoidance"]["enabled"] is True
+
+
+def test_cli_stress_writes_json(tmp_path: Path) -> None:
+    out = tmp_path / "stress.json"
+    r = invoke("stress", "--trials", "1", "--robots", "9", "--scenarios", "crowd", "--duration", "2",
+               "--json", str(out))
+    assert r.exit_code == 0, r.output
+    data = json.loads(out.read_text())
+    assert len(data["rows"]) == 3 and len(data["runs"]) == 3
+    assert "min sep" in r.output
+
+
+def test_cli_stress_rejects_bad_modes_and_sizes() -> None:
+    assert invoke("stress", "--modes", "magic", "--trials", "1").exit_code != 0
+    assert invoke("stress", "--robots", "2", "--trials", "1").exit_code != 0
+
+
+def test_cli_bench_avoidance_small(tmp_path: Path) -> None:
+    out = tmp_path / "b.json"
+    r = invoke("bench", "--avoidance", "--sizes", "200", "--min-time", "0", "--json", str(out))
+    assert r.exit_code == 0, r.output
+    row = json.loads(out.read_text())["rows"][0]
+    assert row["N"] == 200 and row["steps"] >= 24 and row["in_danger_fraction"] > 0.5
+
+
+def test_the_simulator_applies_the_team_rule_at_the_pre_step_positions() -> None:
+    """u_hat recorded by the simulator (Verlet-list sensing, block-wise driving) is the rule evaluated on
+    the positions before the step, for every recorded step."""
+    from skyherd.ground.avoidance import team_avoidance
+
+    sc = crowd(49, 3.0)
+    res = Simulation(sc).run()
+    cfg = sc.avoidance_config()
+    acted = 0
+    for q, uh in zip(res.arrays["q"], res.arrays["u_hat"]):
+        np.testing.assert_allclose(uh, team_avoidance(q, cfg), rtol=1e-12, atol=1e-15)
+        acted += int(np.any(uh))
+    assert acted > 0
+
+
+def test_stress_keeps_the_paper_sinusoid_and_scales_an_inadmissible_one() -> None:
+    small = stress_trial("sinusoid", 25, 0, "triads", duration=0.2)
+    big = stress_trial("sinusoid", 100, 0, "triads", duration=0.2)
+    kept = stress_trial("sinusoid", 100, 0, "triads", duration=0.2, min_shape=None)
+    assert small["shape_scale"] == 1.0
+    assert big["shape_scale"] == pytest.approx(2 * 100 * 0.225**2 / (4 * np.pi / (2 * np.sqrt(3))) / np.sqrt(1.5))
+    assert big["shape_raised_steps"] == 0 and kept["shape_raised_steps"] > 0
+
+
+def test_a_scenario_with_too_short_a_sensing_radius_is_refused_by_name() -> None:
+    from skyherd.errors import ScenarioError
+
+    data = load_scenario("crowd").model_dump()
+    data["avoidance"]["sensing_radius"] = 1.0
+    with pytest.raises(ScenarioError, match="avoidance.sensing_radius"):
+        parse_scenario(data, "bad.toml")
+    data["avoidance"].update(sensing_radius=None, method="magic")
+    with pytest.raises(ScenarioError, match="avoidance.method"):
+        parse_scenario(data, "bad.toml")
