@@ -281,13 +281,13 @@ def test_process_commands_turn_bad_options_into_one_line(args, why):
 
 def test_decide_adds_avoidance_from_the_robots_own_view():
     from skyherd.ground.avoidance import team_avoidance
-    from skyherd.runtime.robot import avoidance_config, load_avoidance
+    from skyherd.runtime.robot import load_avoidance
 
     sc = load_scenario("waypoints")
     robot = sc.robot.build()
-    config = avoidance_config(sc, robot)
+    config = sc.avoidance_config(robot)
     avoid = load_avoidance(sc, robot)
-    assert config is not None and avoid is not None
+    assert avoid is not None
     team = np.array([[0.0, 0.0], [0.35, 0.05], [0.5, 0.5], [-0.9, 0.4]])  # 0 and 1 in danger, 2 the third
     u_team = team_avoidance(team, config)
     assert np.any(u_team[0] != 0)

@@ -1,8 +1,8 @@
 """``skyherd aerial``: the aerial robot as its own process (estimation, trajectory, Eq. 20, the broadcast).
 
-On each observation of the team it runs what ``Simulation.step`` runs for the aerial robot, with the
-same objects: ``make_estimator`` -> the scenario's trajectory -> ``AbstractController.command`` -> one
-``Broadcast``, then ``AerialRobot.step`` towards the team's mean (Eq. 4) at the altitude policy's z.
+On each observation of the team it runs the very object ``Simulation.step`` runs for the aerial robot,
+``skyherd.aerial.agent.AerialAgent``: ``decide`` (estimate, a_des(t), packing bound, Eq. 20) gives one
+``Broadcast``, then ``fly`` moves the aerial robot towards the team's mean (Eq. 4) at the altitude policy's z.
 It also publishes its own telemetry (``AerialState``) for the world's record; robots never read it.
 
 A restarted aerial robot resumes from its last reported position (the world carries it in the
@@ -19,11 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from skyherd.aerial.agent import AerialAgent
 from skyherd.aerial.broadcast import SIZE, Broadcast
-from skyherd.aerial.controller import AbstractController
-from skyherd.aerial.estimator import Observation, make_estimator
-from skyherd.aerial.flight import AerialRobot
-from skyherd.aerial.perception import make_altitude_policy
 from skyherd.runtime.common import ClockConfig, StopFlag, write_stats
 from skyherd.sim.scenario import Scenario
 from skyherd.transport.messages import BLACKOUT, AerialState, ObservationMsg
@@ -44,13 +41,9 @@ class AerialNode:
     ) -> None:
         self.sc, self.opt, self.keys, self.stop = scenario, options, keys, stop
         self.robot = scenario.robot.build()
-        self.trajectory = scenario.trajectory.build()
-        self.controller = AbstractController(scenario.controller.build(self.robot))
-        self.estimator = make_estimator(scenario.estimator, scenario=scenario, robot=self.robot)
-        self.altitude = make_altitude_policy(scenario)
-        self.aerial = AerialRobot(scenario.aerial.build())
+        self.agent = AerialAgent(scenario, self.robot)
+        """The same aerial robot ``Simulation`` runs: estimation, trajectory, Eq. 20, flight."""
         self.resumed = False
-        self.shape_raised = 0
         self.counters = Counters()
         self.sent = self.bytes_sent = self.withheld = 0
         self.session = open_session(zcfg)
@@ -82,29 +75,11 @@ class AerialNode:
         if not self.resumed:
             self.resumed = True
             if np.all(np.isfinite(obs.aerial)):
-                self.aerial.position = np.asarray(obs.aerial, dtype=float).copy()
+                self.agent.flight.position = np.asarray(obs.aerial, dtype=float).copy()
         t = obs.stamp
-        position = self.aerial.position.copy()
-        yaw = self.sc.perception.aerial_yaw(t)
-        est = self.estimator.estimate(Observation(t, obs.q, position, heading=obs.heading, aerial_yaw=yaw))
-        a_des, a_dot_des = self.trajectory(t)
-        has_est = bool(np.all(np.isfinite(est.a)))
-        if has_est:
-            a_cmd, a_dot_cmd = a_des, a_dot_des
-            if getattr(getattr(self.sc, "avoidance", None), "packing_bound", False):
-                # a commanded shape too small to pack the robots seen is raised (as Simulation.step does)
-                from skyherd.aerial.admissible import admissible_command
-
-                a_cmd, a_dot_cmd, raised = admissible_command(
-                    np.asarray(a_des, dtype=float),
-                    np.asarray(a_dot_des, dtype=float),
-                    int(est.n_seen),
-                    self.sc.packing_radius(self.robot),
-                )
-                self.shape_raised += int(bool(raised))
-            a_b, a_dot = self.controller.command(est.a, a_cmd, a_dot_cmd)
-        else:  # nothing seen yet: hold the team still (as Simulation.step does)
-            a_b, a_dot = np.asarray(a_des, dtype=float), np.zeros(5)
+        position = self.agent.position.copy()
+        decision = self.agent.decide(t, obs.q, obs.heading)
+        est, a_des, a_b, a_dot = decision.estimate, decision.a_des, decision.a, decision.a_dot
         flags = 0
         bo = self.opt.blackout
         if bo is not None and bo[0] - 1e-9 <= t < bo[1] - 1e-9:
@@ -127,10 +102,7 @@ class AerialNode:
                 flags=flags,
             ).to_bytes()
         )
-        z_des = None
-        if self.altitude is not None:
-            z_des = self.altitude.z_des(est.a, est.n_seen, getattr(self.estimator, "n_cut", 0), position, yaw)
-        self.aerial.step(est.a[:2] if has_est else position[:2], self.sc.dt, z_des=z_des)
+        self.agent.fly(decision, self.sc.dt)
 
     def run(self) -> int:
         wall = self.opt.clock.kind == "wall"
@@ -159,7 +131,7 @@ class AerialNode:
                 "broadcast_bytes": self.bytes_sent,
                 "bytes_per_broadcast": SIZE,
                 "withheld": self.withheld,
-                "shape_raised": self.shape_raised,
+                "shape_raised": self.agent.shape_raised,
                 **self.counters.as_dict(),
             },
         )

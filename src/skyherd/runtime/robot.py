@@ -22,7 +22,9 @@ from typing import Any, Callable
 import numpy as np
 
 from skyherd.aerial.broadcast import Broadcast
+from skyherd.ground.avoidance import in_danger, robot_avoidance
 from skyherd.ground.controller import ground_command
+from skyherd.ground.robot import DiffDrive
 from skyherd.ground.motor import wheels_to_unicycle
 from skyherd.runtime.common import ClockConfig, StopFlag, write_stats
 from skyherd.sim.scenario import Scenario
@@ -34,27 +36,12 @@ from skyherd.transport.zenoh_bus import Counters, Inbox, Keys, ZenohConfig, clos
 Avoidance = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, bool]]
 
 
-def avoidance_config(scenario: Scenario, robot: Any) -> Any | None:
-    """The scenario's avoidance rule for this robot, or None when it is off (or not installed)."""
-    try:
-        from skyherd.ground.avoidance import AvoidanceConfig
-    except ImportError:
-        return None
-    section = getattr(scenario, "avoidance", None)
-    if section is not None and not section.enabled:
-        return None
-    if hasattr(scenario, "avoidance_config"):
-        return scenario.avoidance_config(robot)
-    return AvoidanceConfig(epsilon=robot.epsilon, delta=scenario.delta)
-
-
-def load_avoidance(scenario: Scenario, robot: Any) -> Avoidance | None:
+def load_avoidance(scenario: Scenario, robot: DiffDrive) -> Avoidance | None:
     """(u^_i, in danger) from the robot's own view: ``robot_avoidance`` and ``in_danger`` (Eqs. 12-19),
     the one-robot form of the rule the simulator evaluates on the team; None with avoidance off."""
-    config = avoidance_config(scenario, robot)
-    if config is None:
+    if not scenario.avoidance.enabled:
         return None
-    from skyherd.ground.avoidance import in_danger, robot_avoidance
+    config = scenario.avoidance_config(robot)
 
     def avoid(q: np.ndarray, nb: np.ndarray) -> tuple[np.ndarray, bool]:
         u_hat = np.asarray(robot_avoidance(q, nb, config), dtype=float).reshape(2)

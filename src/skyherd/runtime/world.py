@@ -33,7 +33,6 @@ from scipy.spatial import cKDTree
 from skyherd.aerial.broadcast import Broadcast
 from skyherd.aerial.estimator import Observation, TruthEstimator
 from skyherd.runtime.common import ClockConfig, StopFlag, write_stats
-from skyherd.runtime.robot import avoidance_config
 from skyherd.sim import metrics
 from skyherd.sim.scenario import Scenario
 from skyherd.sim.simulator import initial_poses
@@ -101,14 +100,15 @@ class WorldNode:
     ) -> None:
         self.sc, self.opt, self.keys, self.stop = scenario, options, keys, stop
         self.robot = scenario.robot.build()
-        self.trajectory = scenario.trajectory.build()
+        self.trajectory = scenario.build_trajectory(self.robot)
         self.dt = scenario.dt
         rng = np.random.default_rng(scenario.seed)
         self.world = make_world(scenario, initial_poses(scenario, rng), self.robot)
         self.ids: list[int] = list(range(scenario.robots))
         self.truth = TruthEstimator()
-        config = avoidance_config(scenario, self.robot)
-        self.radius = options.sensing_radius or (float(config.radius) if config is not None else 2.0)
+        # the robots sense as far as their avoidance rule needs (its own radius) unless told otherwise
+        rule_radius = float(scenario.avoidance_config(self.robot).radius)
+        self.radius = options.sensing_radius or rule_radius
         self.counters = Counters()
         self.last_cmd: dict[int, Wheels] = {}
         self.leaving: set[int] = set()

@@ -9,22 +9,20 @@ robot flies towards the team's mean.
 from __future__ import annotations
 
 import time
-import warnings
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
 from numpy.typing import NDArray
 
-from skyherd.abstraction.phi import abstract_state
 from skyherd.aerial.broadcast import Broadcast
 from skyherd.aerial.controller import AbstractController
-from skyherd.aerial.estimator import Estimator, Observation, TruthEstimator, make_estimator
+from skyherd.aerial.estimator import Estimator, Observation, TruthEstimator
+from skyherd.aerial.agent import AerialAgent, ShapeRaisedWarning  # noqa: F401
 from skyherd.aerial.flight import AerialRobot
-from skyherd.aerial.perception import make_altitude_policy
 from skyherd.aerial.perception.accuracy import estimation_summary
 from skyherd.aerial.trajectory import Trajectory
-from skyherd.aerial.admissible import admissible_command, admissible_min
+from skyherd.aerial.admissible import admissible_min
 from skyherd.ground.avoidance import AvoidanceResult, avoidance_from_pairs, null_space_residual
 from skyherd.ground.controller import ground_command
 from skyherd.ground.robot import DiffDrive
@@ -35,10 +33,6 @@ from skyherd.world import make_world
 from skyherd.world.neighbours import NeighbourSensor
 
 Array = NDArray[np.float64]
-
-
-class ShapeRaisedWarning(UserWarning):
-    """The operator commanded a shape too small for the team; the aerial robot raised it."""
 
 
 def initial_poses(scenario: Scenario, rng: np.random.Generator) -> Array:
@@ -86,20 +80,15 @@ class Simulation:
             raise ValueError("record_every must be at least 1")
         self.scenario = scenario
         self.robot = scenario.robot.build()
-        self.trajectory: Trajectory = scenario.build_trajectory(self.robot)
-        self.controller = AbstractController(scenario.controller.build(self.robot))
-        self.law = scenario.controller.law
         rng = np.random.default_rng(scenario.seed)
         self.world = make_world(scenario, initial_poses(scenario, rng), self.robot)
-        self.aerial = AerialRobot(scenario.aerial.build())
-        self.estimator: Estimator = estimator or make_estimator(scenario.estimator, scenario=scenario,
-                                                                robot=self.robot)
+        self.agent = AerialAgent(scenario, self.robot, estimator)
+        """The aerial robot: estimation, trajectory, abstract controller, flight (``aerial.agent``)."""
+        self.law = scenario.controller.law
         if scenario.physics.render_camera:  # the camera's frames drawn by MuJoCo from the physics scene
             from skyherd.world.physics.camera import attach_renderer
 
             attach_renderer(self.estimator, self.world)
-        self.altitude = make_altitude_policy(scenario)
-        """Section IV-C's z_des(a) policy, or None for the aerial section's fixed z_des."""
         self.truth = TruthEstimator()
         self.bus = InProcessBus()
         self.record_every = record_every
@@ -108,40 +97,36 @@ class Simulation:
         # the pairs in danger (Eq. 12); everything else the rule needs follows from them and the positions
         self.sensor = NeighbourSensor(self.avoidance.danger if self.avoidance else 1.0, scenario.avoidance.skin)
         self.last_avoidance: AvoidanceResult | None = None
-        self.shape_raised = 0
-        """Steps in which the commanded shape was below the packing bound and was raised."""
         self.k = 0
         self.t = 0.0
+
+    @property
+    def aerial(self) -> AerialRobot:
+        return self.agent.flight
+
+    @property
+    def estimator(self) -> Estimator:
+        return self.agent.estimator
+
+    @property
+    def trajectory(self) -> Trajectory:
+        return self.agent.trajectory
+
+    @property
+    def controller(self) -> AbstractController:
+        return self.agent.controller
 
     def step(self, record: bool = True) -> dict[str, Any] | None:
         """One control period. With ``record``, returns what was observed, decided and broadcast in it."""
         q = self.world.q
-        yaw = self.scenario.perception.aerial_yaw(self.t)
-        obs = Observation(self.t, q, self.aerial.position, heading=self.world.heading, aerial_yaw=yaw)
-        est = self.estimator.estimate(obs)
-        a_des, a_dot_des = self.trajectory(self.t)
-        has_est = bool(np.all(np.isfinite(est.a)))
-        if has_est:
-            a_cmd, a_dot_cmd = a_des, a_dot_des
-            if self.scenario.avoidance.packing_bound:
-                a_cmd, a_dot_cmd, raised = admissible_command(
-                    np.asarray(a_des, dtype=float), np.asarray(a_dot_des, dtype=float), int(est.n_seen),
-                    self.scenario.packing_radius(self.robot))
-                if raised:
-                    if self.shape_raised == 0:
-                        warnings.warn(f"t = {self.t:g} s: commanded shape below the packing bound for "
-                                      f"{est.n_seen} robots; raised to the admissible minimum",
-                                      ShapeRaisedWarning, stacklevel=2)
-                    self.shape_raised += 1
-            a_b, a_dot = self.controller.command(est.a, a_cmd, a_dot_cmd)
-        else:  # nothing seen yet (a camera below or beside the team): hold the team still
-            a_b, a_dot = np.asarray(a_des, dtype=float), np.zeros(5)
+        decision = self.agent.decide(self.t, q, self.world.heading)
+        est, a_des, a_b, a_dot = decision.estimate, decision.a_des, decision.a, decision.a_dot
         self.bus.publish(Broadcast(stamp=self.t, a=a_b, a_dot=a_dot, seq=self.k))
         msg = self.bus.latest()
         out = None
         if record:
             out = {
-                "t": self.t, "q": q.copy(), "pose": self.world.poses(), "a": self.truth.estimate(obs).a,
+                "t": self.t, "q": q.copy(), "pose": self.world.poses(), "a": self.truth.estimate(Observation(self.t, q, self.aerial.position)).a,
                 "a_des": a_des, "a_est": msg.a, "a_dot_cmd": msg.a_dot, "aerial": self.aerial.position.copy(),
                 "n_seen": est.n_seen, "u_tilde": np.empty((self.world.n, 2)), "u_hat": np.zeros((self.world.n, 2)),
                 "wheels": np.empty((self.world.n, 2)),
@@ -154,11 +139,7 @@ class Simulation:
             u_hat, hold = res.u_hat, res.danger
             self.last_avoidance = res
         self._drive(msg, out, u_hat, hold)
-        z_des = None
-        if self.altitude is not None:
-            z_des = self.altitude.z_des(est.a, est.n_seen, getattr(self.estimator, "n_cut", 0),
-                                        self.aerial.position, yaw)
-        self.aerial.step(est.a[:2] if has_est else self.aerial.position[:2], self.scenario.dt, z_des=z_des)
+        self.agent.fly(decision, self.scenario.dt)
         if hasattr(self.world, "set_aerial"):  # a physics world carries the aerial robot as a mocap body
             self.world.set_aerial(self.aerial.position)
         self.k += 1
@@ -266,7 +247,7 @@ class Simulation:
                 "null_residual_rel_max": resid_rel,
                 "neighbour_rebuilds": self.sensor.rebuilds,
             },
-            "shape_raised_steps": self.shape_raised,
+            "shape_raised_steps": self.agent.shape_raised,
             "admissible_min": admissible_min(sc.robots, sc.packing_radius(self.robot)),
         }
         return RunResult(sc, self.robot, arrays, summary, windows)

@@ -1,0 +1,100 @@
+"""The aerial robot's whole control period (Fig. 1(b)), written once for the simulator and the aerial process.
+
+``AerialAgent.decide`` observes the team, estimates a, reads the operator's a_des(t), raises a commanded shape
+that cannot hold the robots it counted (the packing bound), and computes the broadcast (a, a_dot) with the
+abstract controller (Eq. 20). ``AerialAgent.fly`` then moves the aerial robot over the team's mean at the
+altitude the policy of Section IV-C chooses (Eq. 4).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from skyherd.aerial.admissible import admissible_command
+from skyherd.aerial.controller import AbstractController
+from skyherd.aerial.estimator import Estimate, Estimator, Observation, make_estimator
+from skyherd.aerial.flight import AerialRobot
+from skyherd.aerial.perception import make_altitude_policy
+from skyherd.ground.robot import DiffDrive
+
+if TYPE_CHECKING:
+    from skyherd.sim.scenario import Scenario
+
+Array = NDArray[np.float64]
+
+
+class ShapeRaisedWarning(UserWarning):
+    """The operator commanded a shape too small for the team; the aerial robot raised it."""
+
+
+@dataclass(frozen=True)
+class AerialDecision:
+    """What the aerial robot saw and decided in one control period."""
+
+    estimate: Estimate
+    a_des: Array
+    """The operator's desired abstract state at this time (before any raise by the packing bound)."""
+    a: Array
+    """The broadcast abstract state."""
+    a_dot: Array
+    """The broadcast abstract velocity."""
+    yaw: float
+    """The aerial robot's yaw during the observation."""
+
+    @property
+    def has_estimate(self) -> bool:
+        return bool(np.all(np.isfinite(self.estimate.a)))
+
+
+class AerialAgent:
+    """Estimation, planning, the abstract controller and the flight law of one aerial robot."""
+
+    def __init__(self, scenario: "Scenario", robot: DiffDrive, estimator: Estimator | None = None) -> None:
+        self.scenario = scenario
+        self.trajectory = scenario.build_trajectory(robot)
+        self.controller = AbstractController(scenario.controller.build(robot))
+        self.estimator: Estimator = estimator or make_estimator(scenario.estimator, scenario=scenario, robot=robot)
+        self.altitude = make_altitude_policy(scenario)
+        """Section IV-C's z_des(a) policy, or None for the aerial section's fixed z_des."""
+        self.flight = AerialRobot(scenario.aerial.build())
+        self.packing_radius = scenario.packing_radius(robot) if scenario.avoidance.packing_bound else None
+        self.shape_raised = 0
+        """Control periods in which the commanded shape was below the packing bound and was raised."""
+
+    @property
+    def position(self) -> Array:
+        return self.flight.position
+
+    def decide(self, t: float, q: Array, heading: Array | None = None) -> AerialDecision:
+        """Observe the reference points q (and headings, for a camera's markers) at time t; return the broadcast."""
+        yaw = self.scenario.perception.aerial_yaw(t)
+        est = self.estimator.estimate(Observation(t, q, self.flight.position, heading=heading, aerial_yaw=yaw))
+        a_des, a_dot_des = self.trajectory(t)
+        a_des, a_dot_des = np.asarray(a_des, dtype=float), np.asarray(a_dot_des, dtype=float)
+        if not np.all(np.isfinite(est.a)):  # nothing seen yet (a camera beside the team): hold the team still
+            return AerialDecision(est, a_des, a_des, np.zeros(5), yaw)
+        a_cmd, a_dot_cmd = a_des, a_dot_des
+        if self.packing_radius is not None:
+            a_cmd, a_dot_cmd, raised = admissible_command(a_des, a_dot_des, int(est.n_seen), self.packing_radius)
+            if raised:
+                if self.shape_raised == 0:
+                    warnings.warn(f"t = {t:g} s: commanded shape below the packing bound for {est.n_seen} robots; "
+                                  "raised to the admissible minimum", ShapeRaisedWarning, stacklevel=2)
+                self.shape_raised += 1
+        a_b, a_dot = self.controller.command(est.a, a_cmd, a_dot_cmd)
+        return AerialDecision(est, a_des, a_b, a_dot, yaw)
+
+    def fly(self, decision: AerialDecision, dt: float) -> Array:
+        """Eq. 4: towards (mu_x, mu_y) of the estimate (hover while nothing is seen), z to the policy's z_des."""
+        est = decision.estimate
+        z_des = None
+        if self.altitude is not None:
+            z_des = self.altitude.z_des(est.a, est.n_seen, getattr(self.estimator, "n_cut", 0),
+                                        self.flight.position, decision.yaw)
+        target = est.a[:2] if decision.has_estimate else self.flight.position[:2]
+        return self.flight.step(target, dt, z_des=z_des)
