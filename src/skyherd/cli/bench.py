@@ -11,18 +11,8 @@ import numpy as np
 from rich.table import Table
 
 from skyherd.cli import cli
-from skyherd.cli.common import console, progress_bar
+from skyherd.cli.common import console, progress_bar, team_sizes
 from skyherd.sim.bench import DEFAULT_SIZES, PHYSICS_SIZES, run_bench
-
-
-def _sizes(text: str) -> tuple[int, ...]:
-    try:
-        sizes = tuple(int(float(s)) for s in text.split(","))
-    except ValueError:
-        raise click.BadParameter(f"expected a comma-separated list of team sizes, got {text!r}") from None
-    if min(sizes) < 3:
-        raise click.BadParameter("every team needs at least 3 robots")
-    return sizes
 
 
 @cli.command()
@@ -51,7 +41,7 @@ def bench(sizes: str | None, min_time: float, json_path: Path | None, backend: s
         return
     if sizes is None:
         sizes = ",".join(str(n) for n in (PHYSICS_SIZES if backend == "mujoco" else DEFAULT_SIZES))
-    ns = _sizes(sizes)
+    ns = team_sizes(sizes)
     with progress_bar("bench", len(ns)) as advance:
         rows = run_bench(ns, min_time=min_time, progress=advance, backend=backend)
     table = Table(title=f"one full control step (median), one process, {backend} world")
@@ -112,7 +102,7 @@ def _bench_camera(min_time: float, json_path: Path | None) -> None:
 def _bench_avoidance(sizes: str | None, min_time: float, json_path: Path | None) -> None:
     from skyherd.sim.bench import AVOIDANCE_SIZES, run_bench_avoidance
 
-    ns = _sizes(sizes) if sizes else AVOIDANCE_SIZES
+    ns = team_sizes(sizes) if sizes else AVOIDANCE_SIZES
     with progress_bar("bench --avoidance", len(ns)) as advance:
         rows = run_bench_avoidance(ns, min_time=min_time, progress=advance)
     table = Table(title="full step with collision avoidance (mean, rebuilds included), dense packing, one process")

@@ -7,7 +7,14 @@ from contextlib import contextmanager
 from typing import Callable, Iterator
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 
 console = Console(width=None if sys.stdout.isatty() else 140)
 """Tables and results go to stdout; when it is not a terminal, tables are laid out 140 columns wide."""
@@ -30,3 +37,16 @@ def fmt(x: float | None, digits: int = 4) -> str:
     if x != 0 and abs(x) < 10 ** (-digits):
         return f"{x:.1e}"
     return f"{x:.{digits}f}"
+
+
+def team_sizes(text: str) -> tuple[int, ...]:
+    """A comma-separated list of team sizes (``1e6`` accepted), each at least 3."""
+    import click
+
+    try:
+        sizes = tuple(int(float(s)) for s in text.split(","))
+    except ValueError:
+        raise click.BadParameter(f"expected a comma-separated list of team sizes, got {text!r}") from None
+    if min(sizes) < 3:
+        raise click.BadParameter("every team needs at least 3 robots")
+    return sizes

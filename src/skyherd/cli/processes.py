@@ -25,25 +25,15 @@ def resolve_scenario(
     rate: float | None = None,
 ) -> Any:
     """The scenario with ``skyherd run``'s overrides; ``rate`` (Hz) sets dt = 1 / rate."""
+    from skyherd.cli.run import with_options
     from skyherd.errors import ScenarioError
     from skyherd.runtime.common import load_any_scenario
-    from skyherd.sim.scenario import parse_scenario
 
-    data = load_any_scenario(spec).model_dump()
-    for key, value in (("seed", seed), ("robots", robots), ("duration", duration)):
-        if value is not None:
-            data[key] = value
-    if controller is not None:
-        data["controller"]["form"] = controller
-    if law is not None:
-        data["controller"]["law"] = law
-    if v_min is not None:
-        data["robot"]["v_min"] = v_min
-    if rate is not None:
-        if not rate > 0:
-            raise ScenarioError(f"--rate must be positive, got {rate:g}")
-        data["dt"] = 1.0 / rate
-    return parse_scenario(data, f"{spec} with command-line options")
+    if rate is not None and not rate > 0:
+        raise ScenarioError(f"--rate must be positive, got {rate:g}")
+    return with_options(load_any_scenario(spec), f"{spec} with command-line options", seed=seed, robots=robots,
+                        duration=duration, controller=controller, law=law, v_min=v_min,
+                        dt=None if rate is None else 1.0 / rate)
 
 
 def _scenario_options(f: Callable[..., Any]) -> Callable[..., Any]:
@@ -335,7 +325,8 @@ def launch(
     from skyherd.cli.common import console, fmt, progress_bar
     from skyherd.runtime.common import ClockConfig
     from skyherd.runtime.faults import parse_fault
-    from skyherd.runtime.launch import LaunchOptions, launch as run_launch, sigterm_as_interrupt
+    from skyherd.runtime.launch import LaunchOptions, sigterm_as_interrupt
+    from skyherd.runtime.launch import launch as run_launch
 
     sc = resolve_scenario(
         scenario,

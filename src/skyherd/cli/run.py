@@ -10,28 +10,36 @@ from rich.table import Table
 from skyherd.cli import cli
 from skyherd.cli.common import console, fmt, progress_bar
 from skyherd.sim.output import write_run
-from skyherd.sim.scenario import builtin_names, load_scenario, parse_scenario
+from skyherd.sim.scenario import Scenario, builtin_names, load_scenario, parse_scenario
 from skyherd.sim.simulator import Simulation
 
 
 def scenario_from_options(spec: str, seed: int | None, robots: int | None, duration: float | None,
                           controller: str | None = None, law: str | None = None,
                           v_min: float | None = None, backend: str | None = None,
-                          estimator: str | None = None):
-    sc = load_scenario(spec)
+                          estimator: str | None = None, dt: float | None = None) -> Scenario:
+    """SCENARIO (a built-in name, or a file) with the command line's overrides, validated again."""
+    return with_options(load_scenario(spec), f"{spec} with command-line options", seed=seed, robots=robots,
+                        duration=duration, controller=controller, law=law, v_min=v_min, backend=backend,
+                        estimator=estimator, dt=dt)
+
+
+def with_options(sc: Scenario, source: str, *, seed: int | None = None, robots: int | None = None,
+                 duration: float | None = None, controller: str | None = None, law: str | None = None,
+                 v_min: float | None = None, backend: str | None = None, estimator: str | None = None,
+                 dt: float | None = None) -> Scenario:
+    """A copy of ``sc`` with the options that are not None applied (``controller`` is controller.form)."""
     data = sc.model_dump()
-    if estimator is not None:
-        data["estimator"] = estimator
-    for key, value in (("seed", seed), ("robots", robots), ("duration", duration), ("backend", backend)):
-        if value is not None:
-            data[key] = value
+    top = {"seed": seed, "robots": robots, "duration": duration, "backend": backend, "estimator": estimator,
+           "dt": dt}
+    data.update({k: v for k, v in top.items() if v is not None})
     if controller is not None:
         data["controller"]["form"] = controller
     if law is not None:
         data["controller"]["law"] = law
     if v_min is not None:
         data["robot"]["v_min"] = v_min
-    return parse_scenario(data, f"{spec} with command-line options")
+    return parse_scenario(data, source)
 
 
 @cli.command()

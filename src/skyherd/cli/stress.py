@@ -9,19 +9,9 @@ import click
 from rich.table import Table
 
 from skyherd.cli import cli
-from skyherd.cli.common import console, fmt, progress_bar
+from skyherd.cli.common import console, fmt, progress_bar, team_sizes
 from skyherd.sim.scenario import load_scenario
 from skyherd.sim.stress import MODES, aggregate, mse_ratio, run_stress
-
-
-def _ints(text: str) -> tuple[int, ...]:
-    try:
-        sizes = tuple(int(float(s)) for s in text.split(","))
-    except ValueError:
-        raise click.BadParameter(f"expected a comma-separated list of team sizes, got {text!r}") from None
-    if min(sizes) < 3:
-        raise click.BadParameter("every team needs at least 3 robots")
-    return sizes
 
 
 @cli.command()
@@ -45,7 +35,7 @@ def stress(trials: int, robots: str, scenarios: str, modes: str, duration: float
            json_path: Path | None, backend: str | None = None, min_shape: float = 2.0) -> None:
     """Seeded trials with avoidance, without it, and with plain repulsion: collisions, the smallest
     separation (units of 2 epsilon), the abstract-state MSE, max |d phi u_hat| and how often avoidance acted."""
-    sizes = _ints(robots)
+    sizes = team_sizes(robots)
     names = tuple(s for s in scenarios.split(",") if s)
     for name in names:
         load_scenario(name)

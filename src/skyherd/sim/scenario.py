@@ -9,7 +9,7 @@ import math
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union
+from typing import TYPE_CHECKING, Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -20,6 +20,9 @@ from skyherd.aerial.trajectory import Sinusoid, Trajectory, Waypoints
 from skyherd.errors import ScenarioError
 from skyherd.ground.robot import DiffDrive
 from skyherd.world.physics.scarab import ScarabBody
+
+if TYPE_CHECKING:
+    from skyherd.ground.avoidance import AvoidanceConfig
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
