@@ -117,21 +117,19 @@ def _zenoh_options(
     return deco
 
 
-def _setup(scenario: str, kw: dict[str, Any]) -> tuple[Any, Any, Any, Any]:
+def _scenario_and_clock(scenario: str, kw: dict[str, Any]) -> tuple[Any, Any]:
+    """The scenario with the shared options applied, and the clock; pops what it reads from ``kw``."""
     from skyherd.runtime.common import ClockConfig
+
+    sc = resolve_scenario(scenario, kw.pop("seed"), kw.pop("robots"), kw.pop("duration"), kw.pop("controller"),
+                          kw.pop("law"), kw.pop("v_min"), kw.pop("rate"))
+    return sc, ClockConfig(kw.pop("clock"), kw.pop("deadline"))
+
+
+def _setup(scenario: str, kw: dict[str, Any]) -> tuple[Any, Any, Any, Any]:
     from skyherd.transport.zenoh_bus import Keys, ZenohConfig
 
-    sc = resolve_scenario(
-        scenario,
-        kw.pop("seed"),
-        kw.pop("robots"),
-        kw.pop("duration"),
-        kw.pop("controller"),
-        kw.pop("law"),
-        kw.pop("v_min"),
-        kw.pop("rate"),
-    )
-    clock = ClockConfig(kw.pop("clock"), kw.pop("deadline"))
+    sc, clock = _scenario_and_clock(scenario, kw)
     zcfg = ZenohConfig(
         listen=tuple(kw.pop("listen")), connect=tuple(kw.pop("connect")), config_file=kw.pop("zenoh_config")
     )
@@ -323,22 +321,11 @@ def launch(
     from rich.table import Table
 
     from skyherd.cli.common import console, fmt, progress_bar
-    from skyherd.runtime.common import ClockConfig
     from skyherd.runtime.faults import parse_fault
     from skyherd.runtime.launch import LaunchOptions, sigterm_as_interrupt
     from skyherd.runtime.launch import launch as run_launch
 
-    sc = resolve_scenario(
-        scenario,
-        kw.pop("seed"),
-        kw.pop("robots"),
-        kw.pop("duration"),
-        kw.pop("controller"),
-        kw.pop("law"),
-        kw.pop("v_min"),
-        kw.pop("rate"),
-    )
-    clock = ClockConfig(kw.pop("clock"), kw.pop("deadline"))
+    sc, clock = _scenario_and_clock(scenario, kw)
     opts = LaunchOptions(
         clock=clock,
         timeout=timeout,

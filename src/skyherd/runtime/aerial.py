@@ -21,7 +21,7 @@ import numpy as np
 
 from skyherd.aerial.agent import AerialAgent
 from skyherd.aerial.broadcast import SIZE, Broadcast
-from skyherd.runtime.common import ClockConfig, StopFlag, write_stats
+from skyherd.runtime.common import ClockConfig, StopFlag, write_stats, parse_stop, run_node
 from skyherd.sim.scenario import Scenario
 from skyherd.transport.messages import BLACKOUT, AerialState, ObservationMsg
 from skyherd.transport.zenoh_bus import Counters, Inbox, Keys, ZenohConfig, close_quietly, open_session
@@ -56,7 +56,7 @@ class AerialNode:
             self.session,
             keys.control("all"),
             "control",
-            _control,
+            parse_stop,
             self.counters,
             on_message=lambda _k, m: self.stop.set(),
             keep=False,
@@ -139,17 +139,5 @@ class AerialNode:
         close_quietly(self.session)
 
 
-def _control(data: bytes) -> str:
-    text = bytes(data).decode("ascii")
-    if text != "stop":
-        raise ValueError(f"unknown control {text[:20]!r}")
-    return text
-
-
 def run_aerial(scenario: Scenario, options: AerialOptions, zcfg: ZenohConfig, keys: Keys) -> int:
-    stop = StopFlag().install()
-    node = AerialNode(scenario, options, zcfg, keys, stop)
-    try:
-        return node.run()
-    finally:
-        node.close()
+    return run_node(AerialNode, scenario, options, zcfg, keys)

@@ -85,3 +85,21 @@ def write_stats(path: Path | None, stats: dict[str, Any]) -> None:
     tmp = path.with_suffix(path.suffix + f".{os.getpid()}.tmp")
     tmp.write_text(json.dumps(stats, indent=1, default=float) + "\n")
     tmp.replace(path)
+
+
+def parse_stop(data: bytes) -> str:
+    """The one control message the aerial robot and the robots take: ``stop``; anything else is rejected."""
+    text = bytes(data).decode("ascii")
+    if text != "stop":
+        raise ValueError(f"unknown control {text[:20]!r}")
+    return text
+
+
+def run_node(node_class: Any, scenario: Any, options: Any, zcfg: Any, keys: Any) -> int:
+    """Build a role's node with a stop flag on SIGTERM/SIGINT, run it, and always close it (ports, tokens)."""
+    stop = StopFlag().install()
+    node = node_class(scenario, options, zcfg, keys, stop)
+    try:
+        return node.run()
+    finally:
+        node.close()

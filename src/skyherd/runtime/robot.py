@@ -26,7 +26,7 @@ from skyherd.ground.avoidance import in_danger, robot_avoidance
 from skyherd.ground.controller import ground_command
 from skyherd.ground.robot import DiffDrive
 from skyherd.ground.motor import wheels_to_unicycle
-from skyherd.runtime.common import ClockConfig, StopFlag, write_stats
+from skyherd.runtime.common import ClockConfig, StopFlag, write_stats, parse_stop, run_node
 from skyherd.sim.scenario import Scenario
 from skyherd.transport import cdr
 from skyherd.transport.messages import EXTRAPOLATED, LEAVING, ON_BROADCAST, STOPPED, Pose, Wheels
@@ -138,7 +138,7 @@ class RobotNode:
             self.session,
             keys.control("all"),
             "control",
-            _control,
+            parse_stop,
             self.counters,
             on_message=lambda _k, m: self.stop.set() if m == "stop" else None,
             keep=False,
@@ -280,17 +280,5 @@ class RobotNode:
         }
 
 
-def _control(data: bytes) -> str:
-    text = bytes(data).decode("ascii")
-    if text not in ("stop",):
-        raise ValueError(f"unknown control {text[:20]!r}")
-    return text
-
-
 def run_robot(scenario: Scenario, options: RobotOptions, zcfg: ZenohConfig, keys: Keys) -> int:
-    stop = StopFlag().install()
-    node = RobotNode(scenario, options, zcfg, keys, stop)
-    try:
-        return node.run()
-    finally:
-        node.close()
+    return run_node(RobotNode, scenario, options, zcfg, keys)

@@ -32,7 +32,7 @@ from scipy.spatial import cKDTree
 
 from skyherd.aerial.broadcast import Broadcast
 from skyherd.aerial.estimator import Observation, TruthEstimator
-from skyherd.runtime.common import ClockConfig, StopFlag, write_stats
+from skyherd.runtime.common import ClockConfig, StopFlag, write_stats, run_node
 from skyherd.sim import metrics
 from skyherd.sim.scenario import Scenario
 from skyherd.sim.simulator import initial_poses
@@ -588,9 +588,4 @@ def _control(data: bytes) -> Any:
 
 
 def run_world(scenario: Scenario, options: WorldOptions, zcfg: ZenohConfig, keys: Keys) -> int:
-    stop = StopFlag().install()
-    node = WorldNode(scenario, options, zcfg, keys, stop)
-    try:
-        return node.run()
-    finally:
-        node.close()
+    return run_node(WorldNode, scenario, options, zcfg, keys)

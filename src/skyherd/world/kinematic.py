@@ -15,6 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from skyherd.ground.motor import wheels_to_unicycle
 from skyherd.ground.robot import DiffDrive
+from skyherd.world.state import PlanarState
 
 Array = NDArray[np.float64]
 
@@ -55,7 +56,7 @@ def half_turn(half: Array) -> tuple[Array, Array, Array]:
     return cos, sin, sinc
 
 
-class KinematicWorld:
+class KinematicWorld(PlanarState):
     """N differential-drive robots: reference points ``q`` (N, 2) and heading unit vectors (N, 2)."""
 
     def __init__(self, pose: ArrayLike, robot: DiffDrive) -> None:
@@ -65,24 +66,6 @@ class KinematicWorld:
         self.robot = robot
         self._h = np.stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])])
         self._q = pose[:, :2].T + robot.offset * self._h
-
-    @property
-    def n(self) -> int:
-        return self._q.shape[1]
-
-    @property
-    def q(self) -> Array:
-        """Reference points (N, 2), a view of the state (do not write to it)."""
-        return self._q.T
-
-    @property
-    def heading(self) -> Array:
-        """Heading unit vectors (N, 2), a view of the state."""
-        return self._h.T
-
-    def reference_points(self) -> Array:
-        """A copy of q (N, 2)."""
-        return self._q.T.copy()
 
     def poses(self) -> Array:
         """(N, 3): axle centre and heading angle."""

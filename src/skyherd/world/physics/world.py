@@ -27,6 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 from skyherd.errors import SkyherdError
 from skyherd.ground.robot import DiffDrive
 from skyherd.world.physics.scarab import ScarabBody, team_mjcf
+from skyherd.world.state import PlanarState
 
 Array = NDArray[np.float64]
 
@@ -67,7 +68,7 @@ def _mujoco():
     return mujoco
 
 
-class MujocoWorld:
+class MujocoWorld(PlanarState):
     """N SCARABs on a floor in MuJoCo, with the aerial robot as a mocap body carrying a downward camera."""
 
     def __init__(self, pose: ArrayLike, robot: DiffDrive, body: ScarabBody | None = None,
@@ -112,23 +113,8 @@ class MujocoWorld:
         self._read_state()
 
     # --- the world interface -------------------------------------------------------------------------
-
-    @property
-    def n(self) -> int:
-        return self._q.shape[1]
-
-    @property
-    def q(self) -> Array:
-        """Reference points (N, 2) of the simulated bodies, a view of the state (do not write to it)."""
-        return self._q.T
-
-    @property
-    def heading(self) -> Array:
-        """Heading unit vectors (N, 2): each body's x axis projected on the floor."""
-        return self._h.T
-
-    def reference_points(self) -> Array:
-        return self._q.T.copy()
+    # n, q, heading and reference_points come from PlanarState; the heading is each body's x axis
+    # projected on the floor, read back from the simulation after every step.
 
     def poses(self) -> Array:
         """(N, 3): axle centre (the body origin, on the floor) and heading angle."""
