@@ -171,3 +171,14 @@ def test_a_scenario_with_too_short_a_sensing_radius_is_refused_by_name() -> None
     data["avoidance"].update(sensing_radius=None, method="magic")
     with pytest.raises(ScenarioError, match="avoidance.method"):
         parse_scenario(data, "bad.toml")
+
+
+def test_stress_in_worker_processes_gives_the_same_trials() -> None:
+    from skyherd.sim.stress import run_stress
+
+    args = (("crowd",), (6,), 2, ("triads", "none"), 1.0)
+    one = run_stress(*args)
+    two = run_stress(*args, jobs=2)
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]  # noqa: E731
+    np.testing.assert_equal(strip(one), strip(two))  # NaN-aware: a 1 s run has no MSE window
+    assert [(r["seed"], r["mode"]) for r in two] == [(0, "triads"), (0, "none"), (1, "triads"), (1, "none")]

@@ -31,8 +31,10 @@ from skyherd.sim.stress import MODES, aggregate, mse_ratio, run_stress
 @click.option("--backend", type=click.Choice(["kinematic", "mujoco"]), default=None,
               help="World of the runs (overrides the scenarios): ideal kinematics, or SCARAB rigid bodies in "
                    "MuJoCo, which also counts the bodies' contacts.")
+@click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Worker processes; the trials are seeded, so the results do not depend on it.")
 def stress(trials: int, robots: str, scenarios: str, modes: str, duration: float | None,
-           json_path: Path | None, backend: str | None = None, min_shape: float = 2.0) -> None:
+           json_path: Path | None, backend: str | None = None, min_shape: float = 2.0, jobs: int = 1) -> None:
     """Seeded trials with avoidance, without it, and with plain repulsion: collisions, the smallest
     separation (units of 2 epsilon), the abstract-state MSE, max |d phi u_hat| and how often avoidance acted."""
     sizes = team_sizes(robots)
@@ -46,7 +48,7 @@ def stress(trials: int, robots: str, scenarios: str, modes: str, duration: float
     total = len(names) * len(sizes) * trials * len(mode_list)
     with progress_bar("stress", total) as advance:
         results = run_stress(names, sizes, trials, mode_list, duration, advance, backend=backend,
-                             min_shape=min_shape or None)
+                             min_shape=min_shape or None, jobs=jobs)
     rows = aggregate(results)
     table = Table(title=f"stress: {trials} trial(s) per row, seeds 0..{trials - 1}")
     for col in ("scenario", "N", "shape x", "mode", "collisions", "trials w/ coll.", "min sep / 2eps", "xy MSE",

@@ -10,6 +10,7 @@ avoidance acted.
 from __future__ import annotations
 
 import warnings
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any, Callable
 
 import numpy as np
@@ -107,14 +108,26 @@ def mse_ratio(rows: list[dict[str, Any]], scenario: str, n: int) -> dict[str, fl
 
 def run_stress(scenarios: tuple[str, ...], sizes: tuple[int, ...], trials: int, modes: tuple[str, ...] = MODES,
                duration: float | None = None, progress: Callable[[int], None] | None = None,
-               backend: str | None = None, min_shape: float | None = 2.0) -> list[dict[str, Any]]:
-    """Every (scenario, N, seed, mode) trial; seeds 0 .. trials - 1."""
-    out = []
-    for scenario in scenarios:
-        for n in sizes:
-            for seed in range(trials):
-                for mode in modes:
-                    out.append(stress_trial(scenario, n, seed, mode, duration, backend, min_shape))
-                    if progress is not None:
-                        progress(1)
-    return out
+               backend: str | None = None, min_shape: float | None = 2.0, jobs: int = 1) -> list[dict[str, Any]]:
+    """Every (scenario, N, seed, mode) trial; seeds 0 .. trials - 1.
+
+    With ``jobs`` > 1 the trials run in that many worker processes; each trial is seeded, so the results
+    (returned in the same order) are those of ``jobs = 1``.
+    """
+    plan = [(scenario, n, seed, mode, duration, backend, min_shape)
+            for scenario in scenarios for n in sizes for seed in range(trials) for mode in modes]
+    if jobs <= 1:
+        out = []
+        for args in plan:
+            out.append(stress_trial(*args))
+            if progress is not None:
+                progress(1)
+        return out
+    results: list[dict[str, Any] | None] = [None] * len(plan)
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(stress_trial, *args): i for i, args in enumerate(plan)}
+        for fut in as_completed(futures):
+            results[futures[fut]] = fut.result()
+            if progress is not None:
+                progress(1)
+    return [r for r in results if r is not None]
