@@ -7,6 +7,7 @@ from contextlib import contextmanager
 from typing import Callable, Iterator
 
 from rich.console import Console
+from rich.table import Table
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -50,3 +51,14 @@ def team_sizes(text: str) -> tuple[int, ...]:
     if min(sizes) < 3:
         raise click.BadParameter("every team needs at least 3 robots")
     return sizes
+
+
+def mse_table(summary: dict, title: str) -> Table:
+    """The steady-state and whole-run MSE of a run's summary, as one table."""
+    table = Table(title=title)
+    for col in ("MSE", "xy (m^2)", "theta (rad^2)", "shape"):
+        table.add_column(col)
+    windows = ", ".join(f"[{a:g}, {b:g})" for a, b in summary["windows"])
+    table.add_row(f"steady state {windows}", *(fmt(summary["mse"][k]) for k in ("xy", "theta", "shape")))
+    table.add_row("whole run", *(fmt(summary["mse_whole_run"][k]) for k in ("xy", "theta", "shape")))
+    return table

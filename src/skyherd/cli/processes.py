@@ -318,9 +318,8 @@ def launch(
 ) -> None:
     """Run SCENARIO as separate processes (world, aerial robot, one per ground robot) over Zenoh on
     127.0.0.1, and write what `skyherd run` writes plus transport.png / transport.npz."""
-    from rich.table import Table
 
-    from skyherd.cli.common import console, fmt, progress_bar
+    from skyherd.cli.common import console, fmt, mse_table, progress_bar
     from skyherd.runtime.faults import parse_fault
     from skyherd.runtime.launch import LaunchOptions, sigterm_as_interrupt
     from skyherd.runtime.launch import launch as run_launch
@@ -352,16 +351,8 @@ def launch(
         console.print("[yellow]interrupted: every process stopped[/]")
         raise SystemExit(130)
     s, rt = result.summary, result.summary["runtime"]
-    table = Table(
-        title=f"{sc.name}: {sc.robots} robot processes + aerial + world, {sc.duration:g} s, "
-        f"clock {clock.kind}"
-    )
-    for col in ("MSE", "xy (m^2)", "theta (rad^2)", "shape"):
-        table.add_column(col)
-    windows = ", ".join(f"[{a:g}, {b:g})" for a, b in s["windows"])
-    table.add_row(f"steady state {windows}", *(fmt(s["mse"][k]) for k in ("xy", "theta", "shape")))
-    table.add_row("whole run", *(fmt(s["mse_whole_run"][k]) for k in ("xy", "theta", "shape")))
-    console.print(table)
+    console.print(mse_table(s, f"{sc.name}: {sc.robots} robot processes + aerial + world, {sc.duration:g} s, "
+                                  f"clock {clock.kind}"))
     console.print(
         f"min separation {s['min_separation']:.3f} m (2 epsilon = {2 * s['epsilon']:.2f} m), "
         f"collisions {s['collisions']}, wall {s['wall_time']:.1f} s"

@@ -5,10 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-from rich.table import Table
 
 from skyherd.cli import cli
-from skyherd.cli.common import console, fmt, progress_bar
+from skyherd.cli.common import mse_table, console, fmt, progress_bar
 from skyherd.sim.output import write_run
 from skyherd.sim.scenario import Scenario, builtin_names, load_scenario, parse_scenario
 from skyherd.sim.simulator import Simulation
@@ -103,15 +102,7 @@ def run(scenario: str, out: Path | None, seed: int | None, robots: int | None, d
 
             paths[-1:-1] = write_estimation_figures(result, out)
     s = result.summary
-    table = Table(title=f"{sc.name}: {sc.robots} robots, {sc.duration:g} s, seed {sc.seed}")
-    table.add_column("MSE")
-    table.add_column("xy (m^2)")
-    table.add_column("theta (rad^2)")
-    table.add_column("shape")
-    windows = ", ".join(f"[{a:g}, {b:g})" for a, b in s["windows"])
-    table.add_row(f"steady state {windows}", *(fmt(s["mse"][k]) for k in ("xy", "theta", "shape")))
-    table.add_row("whole run", *(fmt(s["mse_whole_run"][k]) for k in ("xy", "theta", "shape")))
-    console.print(table)
+    console.print(mse_table(s, f"{sc.name}: {sc.robots} robots, {sc.duration:g} s, seed {sc.seed}"))
     console.print(
         f"min separation {s['min_separation']:.3f} m (2 epsilon = {2 * s['epsilon']:.2f} m), "
         f"collisions {s['collisions']}, broadcast {s['broadcast_bytes']} bytes, wall {s['wall_time']:.1f} s"
