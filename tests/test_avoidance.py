@@ -19,6 +19,7 @@ from skyherd.ground.avoidance import (
     AvoidanceConfig,
     avoidance_from_pairs,
     danger_pairs,
+    near_pairs,
     in_danger,
     noncompressive_part,
     null_space_residual,
@@ -68,11 +69,18 @@ def test_a_triad_motion_is_in_the_null_space_for_any_n(seed: int, n: int, lam: f
 
 
 def test_the_gain_is_eq19() -> None:
+    """Without lookahead the gain is the paper's Eq. 19, zero at D; with it, Eq. 19 with R for D."""
     eps, delta, alpha = CFG.epsilon, CFG.delta, CFG.alpha
-    d = np.array([0.30, 0.40, 0.44, 0.45, 0.6])
+    d = np.array([0.30, 0.40, 0.44, 0.45, 0.48, 0.6])
+    paper = AvoidanceConfig(lookahead=0.0)
     expect = alpha * (2 * eps / (2 * eps + delta)) * ((2 * eps + delta) / d - 1)
+    np.testing.assert_allclose(triad_gain(d, paper), np.maximum(expect, 0.0))
+    assert triad_gain(0.45, paper) == 0.0 and triad_gain(0.40, paper) > triad_gain(0.44, paper) > 0
+    big = 2 * eps + 2 * delta  # the default lookahead is delta
+    assert CFG.reach == pytest.approx(big)
+    expect = alpha * (2 * eps / big) * (big / d - 1)
     np.testing.assert_allclose(triad_gain(d, CFG), np.maximum(expect, 0.0))
-    assert triad_gain(0.45, CFG) == 0.0 and triad_gain(0.40, CFG) > triad_gain(0.44, CFG) > 0
+    assert triad_gain(big, CFG) == 0.0 and triad_gain(0.48, CFG) > 0
 
 
 @settings(max_examples=25)
@@ -125,13 +133,16 @@ def test_a_robot_that_sees_too_little_disagrees() -> None:
 def test_a_sensing_radius_below_the_rule_s_reach_is_refused() -> None:
     with pytest.raises(ScenarioError, match="sensing_radius"):
         AvoidanceConfig(sensing_radius=1.0)
-    assert AvoidanceConfig().radius == pytest.approx(5 * CFG.danger)
+    assert AvoidanceConfig().radius == pytest.approx(5 * CFG.reach)
+    assert AvoidanceConfig(lookahead=0.0).radius == pytest.approx(5 * CFG.danger)
+    with pytest.raises(ScenarioError, match="lookahead"):
+        AvoidanceConfig(lookahead=-0.1)
 
 
 def test_the_pair_of_a_triad_separates_eq18() -> None:
     for seed in range(8):
         q = packed_team(seed)
-        res = avoidance_from_pairs(q, danger_pairs(q, CFG), CFG)
+        res = avoidance_from_pairs(q, near_pairs(q, CFG), CFG)
         for (i, j, k), lam in zip(res.triads, res.lam):
             u = np.zeros_like(q)
             u[i], u[j], u[k] = lam * (q[j] - q[k]), lam * (q[k] - q[i]), lam * (q[i] - q[j])
@@ -157,7 +168,7 @@ def test_no_step_brings_a_pair_in_danger_closer(seed: int) -> None:
     msg = _broadcast(rng, q)
     th = rng.uniform(-np.pi, np.pi, q.shape[0])
     heading = np.column_stack([np.cos(th), np.sin(th)])
-    res = avoidance_from_pairs(q, danger_pairs(q, CFG), CFG)
+    res = avoidance_from_pairs(q, near_pairs(q, CFG), CFG)
     cmd = ground_command(q, heading, msg, u_hat=res.u_hat, hold=res.danger)
     u = cmd.u_tilde + cmd.u_hat
     pairs = danger_pairs(q, CFG)

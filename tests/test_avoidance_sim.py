@@ -32,7 +32,7 @@ def test_avoidance_is_on_by_default() -> None:
 
 
 def test_crowd_starts_packed_in_danger_and_keeps_clear() -> None:
-    sim = Simulation(crowd(25, 12.0))
+    sim = Simulation(crowd(25, 24.0))
     res = sim.run()
     q0 = res.arrays["q"][0]
     d = np.linalg.norm(q0[:, None] - q0[None], axis=2) + np.eye(q0.shape[0]) * 9
@@ -142,8 +142,8 @@ def test_the_simulator_applies_the_team_rule_at_the_pre_step_positions() -> None
     the positions before the step, for every recorded step."""
     from skyherd.ground.avoidance import team_avoidance
 
-    sc = crowd(49, 3.0)
-    res = Simulation(sc).run()
+    sc = crowd(49, 24.0)
+    res = Simulation(sc, record_every=5).run()
     cfg = sc.avoidance_config()
     acted = 0
     for q, uh in zip(res.arrays["q"], res.arrays["u_hat"]):
@@ -182,3 +182,52 @@ def test_stress_in_worker_processes_gives_the_same_trials() -> None:
     strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]  # noqa: E731
     np.testing.assert_equal(strip(one), strip(two))  # NaN-aware: a 1 s run has no MSE window
     assert [(r["seed"], r["mode"]) for r in two] == [(0, "triads"), (0, "none"), (1, "triads"), (1, "none")]
+
+
+def test_an_interrupted_stress_run_resumes_from_its_checkpoint(tmp_path) -> None:
+    from skyherd.sim.stress import run_stress
+
+    ckpt = tmp_path / "stress.trials.jsonl"
+    first = run_stress(("crowd",), (6,), 1, ("triads",), 1.0, checkpoint=ckpt)
+    assert len(ckpt.read_text().splitlines()) == 1
+    with ckpt.open("a") as f:  # a run killed while writing leaves a torn line
+        f.write('{"key": "[\\"crowd\\"')
+    ran = []
+    both = run_stress(("crowd",), (6,), 2, ("triads",), 1.0, progress=ran.append, checkpoint=ckpt)
+    assert ran == [1, 1]  # one trial taken from the file, one run
+    np.testing.assert_equal(both[0], first[0])  # the stored trial, wall time and all (NaN-aware)
+    assert both[1]["seed"] == 1
+    fresh = run_stress(("crowd",), (6,), 2, ("triads",), 1.0)
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]  # noqa: E731
+    np.testing.assert_equal(strip(both), strip(fresh))
+
+
+def test_a_scaled_sinusoid_starts_as_much_wider_than_its_command_as_the_paper_one() -> None:
+    from skyherd.abstraction import abstract_state
+    from skyherd.sim.simulator import initial_poses
+    from skyherd.sim.stress import trial_scenario
+
+    def widening(n: int) -> tuple[float, float]:
+        sc, scale = trial_scenario("sinusoid", n, 0, "none")
+        a = abstract_state(initial_poses(sc, np.random.default_rng(0))[:, :2])
+        tr = sc.trajectory
+        return float(np.sqrt(a[3] * a[4] / (tr.s1 * tr.s2))), scale
+
+    (paper, one), (big, scale) = widening(25), widening(400)
+    assert one == 1.0 and scale > 4.0
+    assert big == pytest.approx(paper, rel=0.15)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_separation_monitor_equals_the_nearest_neighbour_distances(seed: int) -> None:
+    from skyherd.sim.metrics import SeparationMonitor, nearest_neighbour_distances
+
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-3, 3, (60, 2))
+    mon = SeparationMonitor(0.4, radius=0.8, skin=0.1)
+    for k in range(40):  # drifting, sometimes sparse (no pair within 0.8 m), sometimes overlapping
+        q = q * (0.97 if k < 20 else 1.03) + rng.normal(0, 0.01, q.shape)
+        nn = nearest_neighbour_distances(q)
+        sep, hit = mon.measure(q)
+        assert sep == pytest.approx(float(nn.min()), rel=1e-12)
+        assert hit == int(np.count_nonzero(nn < 0.4))

@@ -288,7 +288,7 @@ def test_decide_adds_avoidance_from_the_robots_own_view():
     config = sc.avoidance_config(robot)
     avoid = load_avoidance(sc, robot)
     assert avoid is not None
-    team = np.array([[0.0, 0.0], [0.35, 0.05], [0.5, 0.5], [-0.9, 0.4]])  # 0 and 1 in danger, 2 the third
+    team = np.array([[0.0, 0.0], [0.35, 0.05], [0.6, 0.6], [-0.9, 0.4]])  # 0 and 1 in danger, 2 the third
     u_team = team_avoidance(team, config)
     assert np.any(u_team[0] != 0)
     h = np.array([1.0, 0.0])

@@ -31,10 +31,14 @@ from skyherd.sim.stress import MODES, aggregate, mse_ratio, run_stress
 @click.option("--backend", type=click.Choice(["kinematic", "mujoco"]), default=None,
               help="World of the runs (overrides the scenarios): ideal kinematics, or SCARAB rigid bodies in "
                    "MuJoCo, which also counts the bodies' contacts.")
+@click.option("--checkpoint", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Append each finished trial to this JSON-lines file and skip the trials already in it, "
+                   "so an interrupted run resumes [default: FILE.trials.jsonl beside --json].")
 @click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True,
               help="Worker processes; the trials are seeded, so the results do not depend on it.")
 def stress(trials: int, robots: str, scenarios: str, modes: str, duration: float | None,
-           json_path: Path | None, backend: str | None = None, min_shape: float = 2.0, jobs: int = 1) -> None:
+           json_path: Path | None, backend: str | None = None, min_shape: float = 2.0, jobs: int = 1,
+           checkpoint: Path | None = None) -> None:
     """Seeded trials with avoidance, without it, and with plain repulsion: collisions, the smallest
     separation (units of 2 epsilon), the abstract-state MSE, max |d phi u_hat| and how often avoidance acted."""
     sizes = team_sizes(robots)
@@ -45,10 +49,15 @@ def stress(trials: int, robots: str, scenarios: str, modes: str, duration: float
     bad = [m for m in mode_list if m not in MODES]
     if bad:
         raise click.BadParameter(f"unknown mode(s) {', '.join(bad)}; choose from {', '.join(MODES)}")
+    if checkpoint is None and json_path is not None:
+        checkpoint = json_path.with_suffix(".trials.jsonl")
+    if checkpoint is not None:
+        console.print(f"finished trials are kept in {checkpoint} (rerun the same command to resume)")
     total = len(names) * len(sizes) * trials * len(mode_list)
     with progress_bar("stress", total) as advance:
         results = run_stress(names, sizes, trials, mode_list, duration, advance, backend=backend,
-                             min_shape=min_shape or None, jobs=jobs)
+                             min_shape=min_shape or None, jobs=jobs,
+                             checkpoint=checkpoint)
     rows = aggregate(results)
     table = Table(title=f"stress: {trials} trial(s) per row, seeds 0..{trials - 1}")
     for col in ("scenario", "N", "shape x", "mode", "collisions", "trials w/ coll.", "min sep / 2eps", "xy MSE",

@@ -6,32 +6,33 @@ leaves the team's mean and covariance unchanged for any N (MATH.md section 3), s
 disturbs the abstract state. The paper builds one triad; for large teams it leaves the decomposition
 open. This module's rule, which every robot applies to what it senses and nothing else:
 
-1. **Danger** (Eq. 12): a pair is in danger when |q_i - q_j| < D = 2 epsilon + delta. A robot with no
-   neighbour in danger is *free*.
-2. **Which pairs act.** Every pair in danger has the key (|q_ij|^2, m_x, m_y), m its midpoint, compared
-   lexicographically (closest first). A pair *acts* when its key is the smallest among all pairs in danger
-   that touch i, j, or a robot in danger with i or j. So no two acting pairs share a robot or are in danger
-   with each other's robots.
+1. **Danger** (Eq. 12): a pair is in danger when |q_i - q_j| < D = 2 epsilon + delta. The triads act
+   ahead of it, on every pair *near*: closer than the reach R = D + ``lookahead``. A robot with no neighbour
+   near is *free*.
+2. **Which pairs act.** Every near pair has the key (|q_ij|^2, m_x, m_y), m its midpoint, compared
+   lexicographically (closest first). A pair *acts* when its key is the smallest among all near pairs
+   that touch i, j, or a robot near i or j. So no two acting pairs share a robot or are near each other's
+   robots.
 3. **Which third.** Among the *free* robots within rho of the midpoint and at least
-   D + ``third_clearance`` from both i and j (the triad shortens one of the third's sides as it widens
+   R + ``third_clearance`` from both i and j (the triad shortens one of the third's sides as it widens
    the pair), the third k is the one with the largest |(q_j - q_i) . (m - q_k)|: the separation rate of
    MATH.md section 4 is lambda (|q_i - q_k|^2 - |q_j - q_k|^2) = 2 lambda (q_i - q_j) . (m - q_k). Ties
    go to the smallest (x, y). No such free robot off the bisector: the pair does not act.
-4. **lambda**: the magnitude of Eq. 19, alpha 2 eps / (2 eps + delta) ((2 eps + delta) / |q_ij| - 1),
+4. **lambda**: the magnitude of Eq. 19 with R in place of 2 eps + delta, alpha 2 eps / R (R / |q_ij| - 1),
    with the sign of |q_i - q_k|^2 - |q_j - q_k|^2, which makes (u^_i - u^_j) . (q_i - q_j) >= 0 (Eq. 18).
 5. **No harm to other pairs** (Eq. 17 for the whole neighbourhood): if the triad would bring i or j closer
-   to any other robot it is in danger with, lambda = 0. That robot moves by no other triad (rule 2) and
-   the third is free, so no pair in danger is ever brought closer by u^.
+   to any other robot near it, lambda = 0. That robot moves by no other triad (rule 2) and the third is
+   free, so no near pair (and so no pair in danger) is ever brought closer by u^.
 6. **Speed cap**: |lambda| is reduced so that no member of the triad gets more than ``speed_cap`` from it.
 
 Every quantity in the rule depends only on positions within ``required_sensing_radius`` of the robot that
-uses it (5 D with the default rho = 2 D), and every member of a triad evaluates the same formulas on the
+uses it (5 R with the default rho = 2 R), and every member of a triad evaluates the same formulas on the
 same numbers, so all three agree on the triad and on lambda bit for bit. ``robot_avoidance`` runs the rule
 on one robot's own view; ``team_avoidance`` on the whole team at once; they agree robot by robot.
 
 The abstract term needs limiting too (Eq. 15 with authority): no null-space motion can separate a packed
 cluster that the abstract field compresses (the triads conserve the sum of squared distances). A robot in
-danger therefore keeps only the non-compressive part of the field, u~_i = mu_dot + A_+ (q_i - mu), with
+danger (closer than D to a neighbour; not merely near) therefore keeps only the non-compressive part of the field, u~_i = mu_dot + A_+ (q_i - mu), with
 A_+ the positive semi-definite part of the symmetric field matrix A (``noncompressive_part``): between two
 robots in danger the abstract term then gives (u~_i - u~_j) . q_ij = q_ij^T A_+ q_ij >= 0.
 """
@@ -55,8 +56,9 @@ Method = Literal["triads", "repulsion"]
 class AvoidanceConfig:
     """Parameters of the avoidance rule (module docstring).
 
-    ``epsilon`` is the robot's disc radius r + L, ``delta`` the safety margin of Eq. 12, ``alpha`` the
-    gain of Eq. 19 (1/s), ``third_radius`` rho (default 2 D), ``third_clearance`` how far beyond D the third
+    ``epsilon`` is the robot's disc radius r + L, ``delta`` the safety margin of Eq. 12, ``lookahead`` how
+    far beyond D = 2 eps + delta the triads act (m; default delta), ``alpha`` the
+    gain of Eq. 19 (1/s), ``third_radius`` rho (default 2 R), ``third_clearance`` how far beyond R the third
     must be from both robots of the pair (m), ``sensing_radius`` the radius within which
     a robot senses its neighbours (default: the smallest that the rule needs), ``speed_cap`` the largest
     speed one triad gives one robot (m/s). ``method = "repulsion"`` is the baseline: plain pairwise
@@ -71,8 +73,11 @@ class AvoidanceConfig:
     speed_cap: float = 0.1
     method: Method = "triads"
     third_clearance: float = 0.02
+    lookahead: float | None = None
 
     def __post_init__(self) -> None:
+        if self.lookahead is not None and not self.lookahead >= 0:
+            raise ScenarioError(f"avoidance.lookahead must be non-negative, got {self.lookahead!r}")
         if not self.third_clearance >= 0:
             raise ScenarioError(f"avoidance.third_clearance must be non-negative, got {self.third_clearance!r}"
                                 )
@@ -89,7 +94,7 @@ class AvoidanceConfig:
             raise ScenarioError(
                 f"avoidance.sensing_radius {self.sensing_radius:g} m is too short: the triad rule needs "
                 f"every robot to sense at least {self.required_sensing_radius:.4g} m "
-                f"(max(3 D, rho + 2.5 D, 2 rho + D) with D = {self.danger:g} m, rho = {self.rho:g} m)"
+                f"(max(3 R, rho + 2.5 R, 2 rho + R) with R = {self.reach:g} m, rho = {self.rho:g} m)"
             )
 
     @property
@@ -98,14 +103,19 @@ class AvoidanceConfig:
         return 2 * self.epsilon + self.delta
 
     @property
+    def reach(self) -> float:
+        """R = D + lookahead: the triads act on every pair closer than R."""
+        return self.danger + (self.delta if self.lookahead is None else self.lookahead)
+
+    @property
     def rho(self) -> float:
         """Radius around a pair's midpoint in which its third is chosen."""
-        return 2.0 * self.danger if self.third_radius is None else self.third_radius
+        return 2.0 * self.reach if self.third_radius is None else self.third_radius
 
     @property
     def required_sensing_radius(self) -> float:
-        """The reach of the rule: max(3 D, rho + 2.5 D, 2 rho + D) (see ``robot_avoidance``)."""
-        d, rho = self.danger, self.rho
+        """The reach of the rule: max(3 R, rho + 2.5 R, 2 rho + R) (see ``robot_avoidance``)."""
+        d, rho = self.reach, self.rho
         return max(3 * d, rho + 2.5 * d, 2 * rho + d)
 
     @property
@@ -116,7 +126,7 @@ class AvoidanceConfig:
 
 @dataclass(frozen=True)
 class AvoidanceResult:
-    """u^ (N, 2), which robots are in danger (N,), and the triads that acted: (T, 3) indices
+    """u^ (N, 2), which robots are in danger (closer than D to a neighbour, Eq. 12) (N,), and the triads that acted: (T, 3) indices
     (i, j, k) with their lambdas (T,)."""
 
     u_hat: Array
@@ -126,9 +136,9 @@ class AvoidanceResult:
 
 
 def triad_gain(dist: ArrayLike, config: AvoidanceConfig) -> Array:
-    """|lambda| of Eq. 19: alpha 2 eps / (2 eps + delta) ((2 eps + delta) / d - 1), zero from d = D on."""
+    """|lambda| of Eq. 19 with the reach R for 2 eps + delta: alpha 2 eps / R (R / d - 1), zero from d = R on."""
     dist = np.asarray(dist, dtype=float)
-    eps2, big = 2 * config.epsilon, config.danger
+    eps2, big = 2 * config.epsilon, config.reach
     return np.maximum(config.alpha * (eps2 / big) * (big / dist - 1.0), 0.0)
 
 
@@ -144,9 +154,15 @@ def noncompressive_part(mat: ArrayLike) -> Array:
 
 
 def danger_pairs(q: Array, config: AvoidanceConfig) -> NDArray[np.int64]:
-    """All pairs (i, j), i < j, with |q_i - q_j|^2 < D^2, by a k-d tree."""
+    """All pairs (i, j), i < j, with |q_i - q_j|^2 < D^2 (in danger, Eq. 12), by a k-d tree."""
     pairs = cKDTree(q).query_pairs(config.danger, output_type="ndarray")
     return _exact(q[:, 0], q[:, 1], pairs.astype(np.int64, copy=False), config.danger)
+
+
+def near_pairs(q: Array, config: AvoidanceConfig) -> NDArray[np.int64]:
+    """All pairs (i, j), i < j, with |q_i - q_j|^2 < R^2 (the triads' input), by a k-d tree."""
+    pairs = cKDTree(q).query_pairs(config.reach, output_type="ndarray")
+    return _exact(q[:, 0], q[:, 1], pairs.astype(np.int64, copy=False), config.reach)
 
 
 def _exact(x: Array, y: Array, pairs: NDArray[np.int64], radius: float) -> NDArray[np.int64]:
@@ -180,33 +196,38 @@ def _lexmin_at(n: int, idx: NDArray[np.int64], src: NDArray[np.int64], keys: lis
 
 def avoidance_from_pairs(q: ArrayLike, pairs: ArrayLike, config: AvoidanceConfig,
                          exact: bool = False) -> AvoidanceResult:
-    """The rule of the module docstring, for all robots q (N, 2) given the pairs in danger (E, 2).
+    """The rule of the module docstring, for all robots q (N, 2) given the near pairs (E, 2).
 
     ``pairs`` may hold extra pairs (they are filtered by the exact distance test, unless ``exact`` says
-    they already were, by the same formula) but must contain every pair closer than D, each once.
+    they already were, by the same formula) but must contain every pair closer than R, each once.
     """
     q = np.asarray(q, dtype=float)
     n = q.shape[0]
     x, y = np.ascontiguousarray(q[:, 0]), np.ascontiguousarray(q[:, 1])
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     if not exact:
-        pairs = _exact(x, y, pairs, config.danger)
+        pairs = _exact(x, y, pairs, config.reach)
     i, j = pairs[:, 0], pairs[:, 1]
-    deg = np.bincount(i, minlength=n) + np.bincount(j, minlength=n)
-    danger = deg > 0
     u_hat = np.zeros((n, 2))
-    none = AvoidanceResult(u_hat, danger, np.empty((0, 3), np.int64), np.empty(0))
     if pairs.shape[0] == 0:
-        return none
+        return AvoidanceResult(u_hat, np.zeros(n, dtype=bool), np.empty((0, 3), np.int64), np.empty(0))
     xi, yi, xj, yj = x[i], y[i], x[j], y[j]
     dx = xj - xi
     dy = yj - yi
     d2 = dx * dx + dy * dy
+    danger = np.zeros(n, dtype=bool)
+    close = d2 < config.danger * config.danger
+    danger[i[close]] = True
+    danger[j[close]] = True
+    none = AvoidanceResult(u_hat, danger, np.empty((0, 3), np.int64), np.empty(0))
     if config.method == "repulsion":
         return _repulsion(n, i, j, dx, dy, d2, danger, config)
 
     # rule 2: pairs whose key is the smallest of their two-hop neighbourhood
-    free = np.flatnonzero(~danger)
+    near = np.zeros(n, dtype=bool)
+    near[i] = True
+    near[j] = True
+    free = np.flatnonzero(~near)
     if free.size == 0:
         return none
     mx = 0.5 * (xi + xj)
@@ -214,8 +235,8 @@ def avoidance_from_pairs(q: ArrayLike, pairs: ArrayLike, config: AvoidanceConfig
     keys = [d2, mx, my]
     e_all = np.arange(pairs.shape[0])
     r1 = _lexmin_at(n, np.concatenate([i, j]), np.concatenate([e_all, e_all]), keys)
-    near = np.flatnonzero(danger)
-    r2 = _lexmin_at(n, np.concatenate([near, i, j]), np.concatenate([near, j, i]), r1)
+    near_idx = np.flatnonzero(near)
+    r2 = _lexmin_at(n, np.concatenate([near_idx, i, j]), np.concatenate([near_idx, j, i]), r1)
     act = np.flatnonzero((d2 == r2[0][i]) & (d2 == r2[0][j]))
     for key, r in zip(keys[1:], r2[1:]):
         ka = key[act]
@@ -230,7 +251,7 @@ def avoidance_from_pairs(q: ArrayLike, pairs: ArrayLike, config: AvoidanceConfig
     k_of = free[k_of]
     cx, cy = x[k_of], y[k_of]
     # the third must stay clear of both: the triad shortens one of its sides as it widens the pair
-    clear = (config.danger + config.third_clearance) ** 2
+    clear = (config.reach + config.third_clearance) ** 2
     pi_, pj_ = ai[a_of], aj[a_of]
     room = (x[pi_] - cx) ** 2 + (y[pi_] - cy) ** 2 >= clear
     room &= (x[pj_] - cx) ** 2 + (y[pj_] - cy) ** 2 >= clear
@@ -326,7 +347,7 @@ def team_avoidance(q: ArrayLike, config: AvoidanceConfig) -> Array:
     q = np.asarray(q, dtype=float)
     if q.ndim != 2 or q.shape[1] != 2:
         raise ValueError(f"reference points must have shape (N, 2), got {q.shape}")
-    return avoidance_from_pairs(q, danger_pairs(q, config), config).u_hat
+    return avoidance_from_pairs(q, near_pairs(q, config), config).u_hat
 
 
 def robot_avoidance(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConfig) -> Array:
@@ -336,10 +357,10 @@ def robot_avoidance(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConf
     (robots farther away are ignored). The robot runs the team rule on what it sees; every decision that
     involves it depends only on positions within ``required_sensing_radius``:
 
-    * as a member of an acting pair (i, j): the pairs that touch i, j or their neighbours in danger lie
-      within 3 D; the free candidates and their neighbours within rho + 1.5 D;
-    * as a third: the pair's own two-hop neighbourhood within rho + 2.5 D; the competing candidates and
-      their neighbours within 2 rho + D.
+    * as a member of an acting pair (i, j): the pairs that touch i, j or their near neighbours lie
+      within 3 R; the free candidates and their neighbours within rho + 1.5 R;
+    * as a third: the pair's own two-hop neighbourhood within rho + 2.5 R; the competing candidates and
+      their neighbours within 2 rho + R.
     """
     q_i = np.asarray(q_i, dtype=float).reshape(2)
     nb = np.asarray(neighbours, dtype=float).reshape(-1, 2)
@@ -349,7 +370,7 @@ def robot_avoidance(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConf
     view = np.vstack([q_i[None, :], nb])
     if view.shape[0] < 2:
         return np.zeros(2)
-    return avoidance_from_pairs(view, danger_pairs(view, config), config).u_hat[0].copy()
+    return avoidance_from_pairs(view, near_pairs(view, config), config).u_hat[0].copy()
 
 
 def in_danger(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConfig) -> bool:

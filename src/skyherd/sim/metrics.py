@@ -56,3 +56,32 @@ def nearest_neighbour_distances(q: NDArray[np.float64]) -> NDArray[np.float64]:
     """Each reference point's distance to its nearest other reference point (N,)."""
     dist, _ = cKDTree(q).query(q, k=2)
     return dist[:, 1]
+
+
+class SeparationMonitor:
+    """Per step: the smallest distance between two reference points, and how many robots have a neighbour
+    closer than ``collision`` (robot-steps in collision), the same as ``nearest_neighbour_distances`` gives.
+
+    Exact at every step: the pairs closer than ``radius`` come from a Verlet list
+    (``skyherd.world.neighbours.NeighbourSensor``); only a step with no pair that close asks a k-d tree.
+    """
+
+    def __init__(self, collision: float, radius: float | None = None, skin: float = 0.1) -> None:
+        from skyherd.world.neighbours import NeighbourSensor
+
+        self.collision = float(collision)
+        self.sensor = NeighbourSensor(2.0 * self.collision if radius is None else radius, skin)
+
+    def measure(self, q: NDArray[np.float64]) -> tuple[float, int]:
+        """(smallest separation, robots closer than ``collision`` to another) at positions q (N, 2)."""
+        pairs = self.sensor.pairs(q)
+        if pairs.shape[0] == 0:
+            nn = nearest_neighbour_distances(q)
+            return float(nn.min()), int(np.count_nonzero(nn < self.collision))
+        d = q[pairs[:, 1]] - q[pairs[:, 0]]
+        d2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
+        hit = pairs[d2 < self.collision * self.collision]
+        n_hit = 0
+        if hit.shape[0]:
+            n_hit = int(np.count_nonzero(np.bincount(hit.ravel(), minlength=q.shape[0])))
+        return float(np.sqrt(d2.min())), n_hit

@@ -167,12 +167,14 @@ class AvoidanceSection(_Strict):
     """``repulsion`` is the baseline: plain pairwise repulsion, not projected on the null space."""
     alpha: Positive = 1.0
     """Gain of Eq. 19, 1/s."""
+    lookahead: NonNegative | None = None
+    """m: the triads act on pairs closer than R = 2 eps + delta + this, ahead of danger [default delta]."""
     third_radius: Positive | None = None
-    """rho, m: a pair's third is chosen within it of the pair's midpoint [default 2 (2 eps + delta)]."""
+    """rho, m: a pair's third is chosen within it of the pair's midpoint [default 2 R]."""
     third_clearance: NonNegative = 0.02
-    """m: the third must be at least 2 eps + delta + this from both robots of the pair."""
+    """m: the third must be at least R + this from both robots of the pair."""
     sensing_radius: Positive | None = None
-    """m; at least what the rule needs [default: that minimum, 5 (2 eps + delta)]."""
+    """m; at least what the rule needs [default: that minimum, 5 R]."""
     speed_cap: Positive = 0.1
     """Largest speed one triad gives one robot, m/s."""
     skin: NonNegative = 0.1
@@ -303,7 +305,7 @@ class Scenario(_Strict):
         eps = (robot or self.robot.build()).epsilon
         return AvoidanceConfig(epsilon=eps, delta=self.delta, alpha=av.alpha, third_radius=av.third_radius,
                                sensing_radius=av.sensing_radius, speed_cap=av.speed_cap, method=av.method,
-                               third_clearance=av.third_clearance)
+                               third_clearance=av.third_clearance, lookahead=av.lookahead)
 
     def packing_radius(self, robot: DiffDrive | None = None) -> float:
         """rho = epsilon + delta / 2 of the shape admissibility bound."""

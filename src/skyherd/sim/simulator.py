@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from skyherd.aerial.broadcast import Broadcast
 from skyherd.aerial.controller import AbstractController
-from skyherd.aerial.estimator import Estimator, Observation, TruthEstimator
+from skyherd.aerial.estimator import Estimate, Estimator, Observation, TruthEstimator
 from skyherd.aerial.agent import AerialAgent, ShapeRaisedWarning  # noqa: F401
 from skyherd.aerial.flight import AerialRobot
 from skyherd.aerial.perception.accuracy import estimation_summary
@@ -94,8 +94,9 @@ class Simulation:
         self.record_every = record_every
         self.avoidance = scenario.avoidance_config(self.robot) if scenario.avoidance.enabled else None
         """The avoidance rule (Section III-B), or None with avoidance off."""
-        # the pairs in danger (Eq. 12); everything else the rule needs follows from them and the positions
-        self.sensor = NeighbourSensor(self.avoidance.danger if self.avoidance else 1.0, scenario.avoidance.skin)
+        # the near pairs (closer than the triads' reach R); everything else the rule needs follows from them
+        # and the positions
+        self.sensor = NeighbourSensor(self.avoidance.reach if self.avoidance else 1.0, scenario.avoidance.skin)
         self.last_avoidance: AvoidanceResult | None = None
         self.k = 0
         self.t = 0.0
@@ -119,6 +120,9 @@ class Simulation:
     def step(self, record: bool = True) -> dict[str, Any] | None:
         """One control period. With ``record``, returns what was observed, decided and broadcast in it."""
         q = self.world.q
+        # the true a of the record is the aerial robot's own estimate when that is phi(q) with the same
+        # theta history (the truth estimator): computed once
+        same = type(self.agent.estimator) is TruthEstimator and self.agent.estimator.theta_ref == self.truth.theta_ref
         decision = self.agent.decide(self.t, q, self.world.heading)
         est, a_des, a_b, a_dot = decision.estimate, decision.a_des, decision.a, decision.a_dot
         self.bus.publish(Broadcast(stamp=self.t, a=a_b, a_dot=a_dot, seq=self.k))
@@ -126,7 +130,7 @@ class Simulation:
         out = None
         if record:
             out = {
-                "t": self.t, "q": q.copy(), "pose": self.world.poses(), "a": self.truth.estimate(Observation(self.t, q, self.aerial.position)).a,
+                "t": self.t, "q": q.copy(), "pose": self.world.poses(), "a": self._true_a(q, est, same),
                 "a_des": a_des, "a_est": msg.a, "a_dot_cmd": msg.a_dot, "aerial": self.aerial.position.copy(),
                 "n_seen": est.n_seen, "u_tilde": np.empty((self.world.n, 2)), "u_hat": np.zeros((self.world.n, 2)),
                 "wheels": np.empty((self.world.n, 2)),
@@ -145,6 +149,13 @@ class Simulation:
         self.k += 1
         self.t = self.k * self.scenario.dt
         return out
+
+    def _true_a(self, q: Array, est: Estimate, same: bool) -> Array:
+        """phi(q) with theta tracked continuously (the record's true a)."""
+        if same:
+            self.truth.theta_ref = float(est.a[2])
+            return est.a.copy()
+        return self.truth.estimate(Observation(self.t, q, self.aerial.position)).a
 
     def _drive(self, msg: Broadcast, rec: dict[str, Any] | None, u_hat: Array | None = None,
                hold: NDArray[np.bool_] | None = None) -> None:
@@ -179,6 +190,7 @@ class Simulation:
         seen_all = np.empty(steps)
         eps2 = 2 * self.robot.epsilon
         min_sep, collisions = np.inf, 0
+        separation = metrics.SeparationMonitor(eps2)
         acted, triads, resid, resid_rel = 0, 0, 0.0, 0.0
         wall0 = time.perf_counter()
         for k in range(steps):
@@ -194,9 +206,9 @@ class Simulation:
                     resid_rel = max(resid_rel, r / float(np.linalg.norm(av.u_hat)))
             t_all[k], a_all[k], des_all[k] = out["t"], out["a"], out["a_des"]
             est_all[k], seen_all[k] = out["a_est"], out["n_seen"]
-            nn = metrics.nearest_neighbour_distances(out["q"])
-            min_sep = min(min_sep, float(nn.min()))
-            collisions += int(np.count_nonzero(nn < eps2))
+            sep, hit = separation.measure(out["q"])
+            min_sep = min(min_sep, sep)
+            collisions += hit
             if k % self.record_every == 0:
                 for key in ARRAYS:
                     rec[key].append(out[key])

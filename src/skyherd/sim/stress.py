@@ -9,29 +9,25 @@ avoidance acted.
 
 from __future__ import annotations
 
+import json
 import warnings
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
 from skyherd.aerial.admissible import admissible_min
-from skyherd.sim.scenario import load_scenario, parse_scenario
+from skyherd.sim.scenario import Scenario, load_scenario, parse_scenario
 from skyherd.sim.simulator import ShapeRaisedWarning, Simulation
 
 MODES = ("triads", "none", "repulsion")
 """Avoidance by the null-space triads, no avoidance, and the plain repulsion baseline."""
 
 
-def stress_trial(scenario: str, n: int, seed: int, mode: str, duration: float | None = None,
-                 backend: str | None = None, min_shape: float | None = 2.0) -> dict[str, Any]:
-    """One seeded run of ``scenario`` with n robots in one of ``MODES`` (on ``backend``, if given, else the
-    scenario's world).
-
-    ``min_shape``: a sinusoid whose constant shape is below ``min_shape`` times the admissible minimum of n
-    robots is scaled up to it (same aspect), so that the runs with and without avoidance compare two
-    physical runs; None keeps the shape as written (the packing bound then raises it to s_min).
-    """
+def trial_scenario(scenario: str, n: int, seed: int, mode: str, duration: float | None = None,
+                   backend: str | None = None, min_shape: float | None = 2.0) -> tuple[Scenario, float]:
+    """The scenario of one stress trial and the sinusoid's shape scale (``stress_trial``)."""
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     data = load_scenario(scenario).model_dump()
@@ -45,11 +41,29 @@ def stress_trial(scenario: str, n: int, seed: int, mode: str, duration: float | 
         rho = load_scenario(scenario).packing_radius()
         scale = max(1.0, min_shape * admissible_min(n, rho) / float(np.sqrt(tr["s1"] * tr["s2"])))
         tr["s1"], tr["s2"] = tr["s1"] * scale, tr["s2"] * scale
+        start = data["start"]
+        if scale > 1.0 and start.get("kind") == "grid":
+            n0 = int(load_scenario(scenario).robots)
+            start["spacing"] = float(start["spacing"]) * float(np.sqrt(scale * n0 / n))
     if backend is not None:
         data["backend"] = backend
     if mode == "repulsion":
         data["avoidance"]["method"] = "repulsion"
-    sc = parse_scenario(data, f"{scenario} stress trial")
+    return parse_scenario(data, f"{scenario} stress trial"), scale
+
+
+def stress_trial(scenario: str, n: int, seed: int, mode: str, duration: float | None = None,
+                 backend: str | None = None, min_shape: float | None = 2.0) -> dict[str, Any]:
+    """One seeded run of ``scenario`` with n robots in one of ``MODES`` (on ``backend``, if given, else the
+    scenario's world).
+
+    ``min_shape``: a sinusoid whose constant shape is below ``min_shape`` times the admissible minimum of n
+    robots is scaled up to it (same aspect), so that the runs with and without avoidance compare two
+    physical runs; None keeps the shape as written (the packing bound then raises it to s_min). A scaled
+    sinusoid's start grid is spaced by sqrt(scale n0 / n) (n0 the scenario's own team size), so the team
+    starts as much wider than its command as the scenario as written does.
+    """
+    sc, scale = trial_scenario(scenario, n, seed, mode, duration, backend, min_shape)
     sim = Simulation(sc, record_every=max(1, sc.steps))
     with warnings.catch_warnings():  # counted in shape_raised_steps instead
         warnings.simplefilter("ignore", ShapeRaisedWarning)
@@ -106,28 +120,64 @@ def mse_ratio(rows: list[dict[str, Any]], scenario: str, n: int) -> dict[str, fl
     return out
 
 
+def _trial_key(args: tuple[Any, ...]) -> str:
+    """The identity of one planned trial, as stored in a checkpoint file."""
+    return json.dumps(list(args))
+
+
+def _load_checkpoint(path: Path) -> dict[str, dict[str, Any]]:
+    """Finished trials of an earlier, interrupted run: key -> result (a torn last line is ignored)."""
+    done: dict[str, dict[str, Any]] = {}
+    if not path.exists():
+        return done
+    for line in path.read_text().splitlines():
+        try:
+            rec = json.loads(line)
+            done[rec["key"]] = rec["result"]
+        except (json.JSONDecodeError, KeyError, TypeError):
+            continue
+    return done
+
+
 def run_stress(scenarios: tuple[str, ...], sizes: tuple[int, ...], trials: int, modes: tuple[str, ...] = MODES,
                duration: float | None = None, progress: Callable[[int], None] | None = None,
-               backend: str | None = None, min_shape: float | None = 2.0, jobs: int = 1) -> list[dict[str, Any]]:
-    """Every (scenario, N, seed, mode) trial; seeds 0 .. trials - 1.
+               backend: str | None = None, min_shape: float | None = 2.0, jobs: int = 1,
+               checkpoint: Path | None = None) -> list[dict[str, Any]]:
+    """Every (scenario, N, seed, mode) trial; seeds 0 .. trials - 1, run seed by seed.
 
     With ``jobs`` > 1 the trials run in that many worker processes; each trial is seeded, so the results
-    (returned in the same order) are those of ``jobs = 1``.
+    (returned in the same order) are those of ``jobs = 1``. With ``checkpoint``, every finished trial is
+    appended to that file (one JSON line), and trials already in it are not run again: an interrupted run
+    resumes where it stopped.
     """
+    # seed by seed, so that an interrupted run holds the same seeds for every scenario, size and mode
     plan = [(scenario, n, seed, mode, duration, backend, min_shape)
-            for scenario in scenarios for n in sizes for seed in range(trials) for mode in modes]
-    if jobs <= 1:
-        out = []
-        for args in plan:
-            out.append(stress_trial(*args))
-            if progress is not None:
-                progress(1)
-        return out
-    results: list[dict[str, Any] | None] = [None] * len(plan)
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(stress_trial, *args): i for i, args in enumerate(plan)}
-        for fut in as_completed(futures):
-            results[futures[fut]] = fut.result()
-            if progress is not None:
-                progress(1)
+            for seed in range(trials) for scenario in scenarios for n in sizes for mode in modes]
+    done = _load_checkpoint(checkpoint) if checkpoint is not None else {}
+    results: list[dict[str, Any] | None] = [done.get(_trial_key(args)) for args in plan]
+    todo = [i for i, r in enumerate(results) if r is None]
+    if progress is not None and len(todo) < len(plan):
+        progress(len(plan) - len(todo))
+    sink = checkpoint.open("a") if checkpoint is not None else None
+
+    def finish(i: int, result: dict[str, Any]) -> None:
+        results[i] = result
+        if sink is not None:
+            sink.write(json.dumps({"key": _trial_key(plan[i]), "result": result}) + "\n")
+            sink.flush()
+        if progress is not None:
+            progress(1)
+
+    try:
+        if jobs <= 1:
+            for i in todo:
+                finish(i, stress_trial(*plan[i]))
+        else:
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                futures = {pool.submit(stress_trial, *plan[i]): i for i in todo}
+                for fut in as_completed(futures):
+                    finish(futures[fut], fut.result())
+    finally:
+        if sink is not None:
+            sink.close()
     return [r for r in results if r is not None]
