@@ -269,3 +269,20 @@ def test_keyframes_ease_between_keys_with_their_derivative() -> None:
         num = (kf(t + h)[0] - kf(t - h)[0]) / (2 * h)
         np.testing.assert_allclose(kf(t)[1], num, rtol=1e-6, atol=1e-9)
     assert kf(5.0)[0][2] == pytest.approx(np.pi / 2)
+
+
+@settings(max_examples=40)
+@given(seed=seeds, nf=st.integers(0, 60), nm=st.integers(0, 30))
+def test_the_third_search_finds_exactly_the_free_robots_within_rho(seed: int, nf: int, nm: int) -> None:
+    """The strip search equals brute force, also for points at exactly rho and on strip boundaries."""
+    from skyherd.ground.avoidance import _free_within
+
+    rng = np.random.default_rng(seed)
+    rho = 0.9
+    free = np.round(rng.uniform(-3, 3, (nf, 2)) / 0.45) * 0.45 if seed % 2 else rng.uniform(-3, 3, (nf, 2))
+    mids = np.round(rng.uniform(-3, 3, (nm, 2)) / 0.45) * 0.45 if seed % 3 == 0 else rng.uniform(-3, 3, (nm, 2))
+    a_of, k_of = _free_within(free[:, 0], free[:, 1], mids[:, 0], mids[:, 1], rho)
+    got = set(zip(a_of.tolist(), k_of.tolist()))
+    want = {(a, k) for a in range(nm) for k in range(nf)
+            if (free[k, 0] - mids[a, 0]) ** 2 + (free[k, 1] - mids[a, 1]) ** 2 < rho * rho}
+    assert got == want and len(got) == a_of.size

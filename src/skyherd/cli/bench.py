@@ -26,19 +26,26 @@ from skyherd.sim.bench import DEFAULT_SIZES, PHYSICS_SIZES, run_bench
 @click.option("--avoidance", is_flag=True, default=False,
               help="Time the full step with collision avoidance (neighbour search included), dense packing, "
                    "N = 1e3..1e6 (docs/avoidance.md).")
+@click.option("--spacing", type=click.FloatRange(min=0.0, min_open=True), default=None,
+              help="With --avoidance: the start grid's spacing, m [default: the crowd's 0.44, dense]; "
+                   "0.55 is a medium density where triads form.")
+@click.option("--jitter", type=click.FloatRange(min=0.0), default=None,
+              help="With --avoidance: the start grid's jitter, m [default: the crowd's 0.01].")
 @click.option("--camera", is_flag=True, default=False,
               help="Instead, time the aerial camera's pipeline (render, detect, estimate) at 640 x 480 with 25 "
                    "robots, and report its estimation error (needs skyherd[camera]).")
 def bench(sizes: str | None, min_time: float, json_path: Path | None, backend: str, camera: bool = False,
-          avoidance: bool = False) -> None:
+          avoidance: bool = False, spacing: float | None = None, jitter: float | None = None) -> None:
     """Time one full control step (abstraction, controller, broadcast, every robot's law, motor mapping,
     integration), in one process."""
     if camera:
         _bench_camera(min_time, json_path)
         return
     if avoidance:
-        _bench_avoidance(sizes, min_time, json_path)
+        _bench_avoidance(sizes, min_time, json_path, spacing, jitter)
         return
+    if spacing is not None or jitter is not None:
+        raise click.UsageError("--spacing and --jitter apply to --avoidance only")
     if sizes is None:
         sizes = ",".join(str(n) for n in (PHYSICS_SIZES if backend == "mujoco" else DEFAULT_SIZES))
     ns = team_sizes(sizes)
@@ -99,20 +106,24 @@ def _bench_camera(min_time: float, json_path: Path | None) -> None:
         console.print(f"wrote {json_path}")
 
 
-def _bench_avoidance(sizes: str | None, min_time: float, json_path: Path | None) -> None:
+def _bench_avoidance(sizes: str | None, min_time: float, json_path: Path | None, spacing: float | None = None,
+                     jitter: float | None = None) -> None:
     from skyherd.sim.bench import AVOIDANCE_SIZES, run_bench_avoidance
 
     ns = team_sizes(sizes) if sizes else AVOIDANCE_SIZES
     with progress_bar("bench --avoidance", len(ns)) as advance:
-        rows = run_bench_avoidance(ns, min_time=min_time, progress=advance)
-    table = Table(title="full step with collision avoidance (mean, rebuilds included), dense packing, one process")
+        rows = run_bench_avoidance(ns, min_time=min_time, progress=advance, spacing=spacing, jitter=jitter)
+    packing = "dense packing" if spacing is None else f"grid {rows[0]['spacing']:g} m"
+    table = Table(title=f"full step with collision avoidance (mean, rebuilds included), {packing} "
+                        f"(jitter {rows[0]['jitter']:g} m), one process")
     for col in ("N", "steps", "step", "per robot-step (wall)", "per robot-step (CPU)", "rebuilds",
-                "in danger", "acted"):
+                "in danger", "acted", "triads / step"):
         table.add_column(col, justify="right")
     for r in rows:
         table.add_row(f"{r['N']:,}", str(r["steps"]), f"{r['step_s'] * 1e3:.2f} ms",
                       f"{r['ns_per_robot_step'] / 1e3:.4f} us", f"{r['cpu_ns_per_robot_step'] / 1e3:.4f} us",
-                      str(r["rebuilds"]), f"{100 * r['in_danger_fraction']:.1f}%", f"{100 * r['acted_fraction']:.2f}%")
+                      str(r["rebuilds"]), f"{100 * r['in_danger_fraction']:.1f}%", f"{100 * r['acted_fraction']:.2f}%",
+                      f"{r['triads_per_step']:,.0f}")
     console.print(table)
     console.print("wall time is what a loaded machine gives; CPU time is this process's own (process_time)")
     if json_path:

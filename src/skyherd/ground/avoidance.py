@@ -314,13 +314,33 @@ def avoidance_from_pairs(q: ArrayLike, pairs: ArrayLike, config: AvoidanceConfig
 
 def _free_within(fx: Array, fy: Array, mx: Array, my: Array, rho: float
                  ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Every (midpoint, free robot) with |free - midpoint|^2 < rho^2, as two index arrays (a dual-tree
-    search, then the exact test)."""
-    free_tree = cKDTree(np.column_stack([fx, fy]), balanced_tree=False, compact_nodes=False)
-    mid_tree = cKDTree(np.column_stack([mx, my]), balanced_tree=False, compact_nodes=False)
-    rec = mid_tree.sparse_distance_matrix(free_tree, rho * (1 + 1e-9), output_type="ndarray")
-    a_of = rec["i"].astype(np.int64)
-    k_of = rec["j"].astype(np.int64)
+    """Every (midpoint, free robot) with |free - midpoint|^2 < rho^2, as two index arrays.
+
+    The free robots are sorted by (strip of width rho in x, y); a midpoint's candidates are the free robots
+    of its own strip and the two beside it whose y is within rho of its own (two binary searches per
+    strip), and the exact test keeps those closer than rho. A sort and searches: cheaper than building
+    k-d trees over both sets at every step.
+    """
+    if fx.size == 0 or mx.size == 0:
+        return np.empty(0, np.int64), np.empty(0, np.int64)
+    x0 = min(float(fx.min()), float(mx.min()))
+    y0 = min(float(fy.min()), float(my.min()))
+    span = max(float(fy.max()), float(my.max())) - y0 + 4.0 * rho + 1.0
+    fcx = np.floor((fx - x0) / rho)
+    key = fcx * span + (fy - y0)
+    order = np.argsort(key)
+    skey = key[order]
+    mcx = np.floor((mx - x0) / rho)
+    # the keys round at about 1e-16 of their size; the window is padded far beyond that, the exact test decides
+    pad = 1e-6 + 1e-12 * span * (float(max(fcx.max(), mcx.max())) + 2.0)
+    probe = ((mcx[None, :] + np.array([-1.0, 0.0, 1.0])[:, None]) * span + (my - y0)[None, :]).ravel()
+    lo = np.searchsorted(skey, probe - (rho + pad), "left")
+    hi = np.searchsorted(skey, probe + (rho + pad), "right")
+    cnt = hi - lo
+    total = int(cnt.sum())
+    idx = np.repeat(lo - (np.cumsum(cnt) - cnt), cnt) + np.arange(total)
+    a_of = np.repeat(np.tile(np.arange(mx.size, dtype=np.int64), 3), cnt)
+    k_of = order[idx].astype(np.int64, copy=False)
     ddx = fx[k_of] - mx[a_of]
     ddy = fy[k_of] - my[a_of]
     inside = ddx * ddx + ddy * ddy < rho * rho

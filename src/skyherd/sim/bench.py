@@ -146,9 +146,11 @@ def bench_camera(robots: int = 25, width: int = 640, height: int = 480, min_time
 AVOIDANCE_SIZES = (1_000, 10_000, 100_000, 1_000_000)
 
 
-def bench_avoidance(n: int, min_time: float = 1.0, min_steps: int = 24) -> dict[str, Any]:
+def bench_avoidance(n: int, min_time: float = 1.0, min_steps: int = 24, spacing: float | None = None,
+                    jitter: float | None = None) -> dict[str, Any]:
     """Mean wall and CPU time of a full step with collision avoidance, dense packing (``crowd``: robots
-    2.2 epsilon apart, every neighbour in danger), for n robots.
+    2.2 epsilon apart, every neighbour in danger), for n robots. ``spacing`` and ``jitter`` (m) change
+    the crowd's start grid: a sparser one has free robots, so triads form and act.
 
     The step includes the neighbour search (a Verlet list over a k-d tree, rebuilt when a robot has moved
     half its skin), the triad rule and everything of ``bench_step``. The figure is the mean over all timed
@@ -156,7 +158,12 @@ def bench_avoidance(n: int, min_time: float = 1.0, min_steps: int = 24) -> dict[
     """
     data = load_scenario("crowd").model_dump()
     data.update(robots=n, duration=1e6)
-    sim = Simulation(parse_scenario(data, "avoidance bench"))
+    if spacing is not None:
+        data["start"]["spacing"] = spacing
+    if jitter is not None:
+        data["start"]["jitter"] = jitter
+    sc = parse_scenario(data, "avoidance bench")
+    sim = Simulation(sc)
     sim.step(record=False)
     rebuilds0 = sim.sensor.rebuilds
     steps, wall, cpu = 0, 0.0, 0.0
@@ -173,6 +180,8 @@ def bench_avoidance(n: int, min_time: float = 1.0, min_steps: int = 24) -> dict[
         pairs += int(np.count_nonzero(av.danger))
     return {
         "N": n,
+        "spacing": sc.start.spacing,
+        "jitter": sc.start.jitter,
         "steps": steps,
         "step_s": wall / steps,
         "cpu_step_s": cpu / steps,
@@ -186,10 +195,11 @@ def bench_avoidance(n: int, min_time: float = 1.0, min_steps: int = 24) -> dict[
 
 
 def run_bench_avoidance(sizes: tuple[int, ...] = AVOIDANCE_SIZES, min_time: float = 1.0,
-                        progress: Any = None) -> list[dict[str, Any]]:
+                        progress: Any = None, spacing: float | None = None,
+                        jitter: float | None = None) -> list[dict[str, Any]]:
     out = []
     for n in sizes:
-        out.append(bench_avoidance(n, min_time=min_time))
+        out.append(bench_avoidance(n, min_time=min_time, spacing=spacing, jitter=jitter))
         if progress is not None:
             progress(1)
     return out
