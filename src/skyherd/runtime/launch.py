@@ -331,6 +331,8 @@ class Launcher:
                 progress(self.sc.steps - shown)
         finally:
             leftovers = self.shutdown()
+        if code == 130:  # the world was stopped before the end: the run was interrupted
+            raise KeyboardInterrupt
         if code != 0:
             log = (self.dir / "logs" / "world.log").read_text()[-2000:]
             raise TransportError(f"the world process failed (exit {code}); its log ends:\n{log}")
@@ -382,7 +384,11 @@ class Launcher:
 def build_result(launcher: Launcher, info: dict[str, Any]) -> tuple[RunResult, dict[str, np.ndarray]]:
     """A ``RunResult`` from the world's record, with ``skyherd run``'s summary and the runtime's."""
     sc, opt = launcher.sc, launcher.opt
-    rec = np.load(launcher.dir / "world.npz")
+    path = launcher.dir / "world.npz"
+    if not path.exists():
+        raise TransportError(f"the world process ended without a record ({path} is missing); its log is "
+                             f"{launcher.dir / 'logs' / 'world.log'}")
+    rec = np.load(path)
     arrays = {k.removeprefix("traj_"): rec[k] for k in rec.files if k.startswith("traj_")}
     net = {k.removeprefix("net_"): rec[k] for k in rec.files if k.startswith("net_")}
     latency = rec["latency"]

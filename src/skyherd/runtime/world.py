@@ -386,7 +386,11 @@ class WorldNode:
     def wait_for_team(self) -> None:
         expect = self.sc.robots if self.opt.expect is None else self.opt.expect
         want = {f"robot/{i}" for i in range(expect)} | {"aerial"}
-        if not self.live.wait_for(lambda alive: want <= alive, self.opt.startup):
+        deadline = time.monotonic() + self.opt.startup
+        ready = False
+        while not ready and not self.stop and time.monotonic() < deadline:  # polled, so a stop ends the wait
+            ready = self.live.wait_for(lambda alive: want <= alive, min(0.1, max(deadline - time.monotonic(), 0.0)))
+        if not ready and not self.stop:
             missing = sorted(want - self.live.snapshot())
             raise TransportError(
                 f"world: after {self.opt.startup:g} s still waiting for {', '.join(missing[:8])}"
@@ -400,6 +404,10 @@ class WorldNode:
             self._run_lockstep()
         else:
             self._run_wall()
+        if self.stop and len(self.records) < self.sc.steps:
+            # stopped before the end (Ctrl-C, SIGTERM or a stop message): say so, with the shell's code
+            self._status(len(self.records), len(self.records) * self.dt, "stopped")
+            return 130
         self._status(len(self.records), len(self.records) * self.dt, "done")
         return 0
 
