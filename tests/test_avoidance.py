@@ -286,3 +286,17 @@ def test_the_third_search_finds_exactly_the_free_robots_within_rho(seed: int, nf
     want = {(a, k) for a in range(nm) for k in range(nf)
             if (free[k, 0] - mids[a, 0]) ** 2 + (free[k, 1] - mids[a, 1]) ** 2 < rho * rho}
     assert got == want and len(got) == a_of.size
+
+
+def test_the_triads_open_a_near_pair_before_it_is_in_danger() -> None:
+    """A pair between D and R is separated by a triad, and its robots keep the full abstract term."""
+    q = np.array([[0.0, 0.0], [0.47, 0.0], [1.1, 0.3], [-2.0, 2.0]])  # 0-1 near (D < 0.47 < R), 2 the third
+    res = avoidance_from_pairs(q, near_pairs(q, CFG), CFG)
+    assert CFG.danger < 0.47 < CFG.reach
+    assert not res.danger.any()
+    assert res.triads.shape[0] == 1 and set(res.triads[0]) == {0, 1, 2}
+    u = res.u_hat
+    assert (u[0] - u[1]) @ (q[0] - q[1]) > 0
+    assert rel_null_residual(q, u) <= 1e-9
+    paper = AvoidanceConfig(lookahead=0.0)  # the paper's rule acts only from D on
+    assert not np.any(avoidance_from_pairs(q, near_pairs(q, paper), paper).u_hat)
