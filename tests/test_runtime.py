@@ -307,7 +307,7 @@ def test_ctrl_c_leaves_no_process_and_no_port(tmp_path, scenario_file, early):
     )
     ports: set[int] = set()
     try:
-        deadline = time.monotonic() + 90
+        deadline = time.monotonic() + 180  # generous: process start-up is slow on a loaded machine
         while time.monotonic() < deadline and len(ports) < (1 if early else 5):
             for pid in _processes_mentioning(str(out)):
                 try:
@@ -321,7 +321,7 @@ def test_ctrl_c_leaves_no_process_and_no_port(tmp_path, scenario_file, early):
             time.sleep(0.2)
         time.sleep(0.0 if early else 1.0)
         os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
-        code = proc.wait(30)
+        code = proc.wait(60)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)

@@ -290,16 +290,16 @@ class Launcher:
         """Run to the end; returns what the world recorded, read back, and the launcher's own log."""
         self.status_q: "queue.Queue[dict[str, Any]]" = queue.Queue()
         wall0 = time.perf_counter()
-        self.start_world()
-        self.session = open_session(ZenohConfig(connect=(loopback(self.world_port),)))
-        self.session.declare_subscriber(self.keys.status, self._on_status)
-        self.start_aerial()
-        for rid in range(self.sc.robots):
-            self.start_robot(rid)
-        todo = self._schedule()
         shown = 0
         last_go: float | None = None
-        try:
+        try:  # start-up inside: an interrupt while the team starts still stops every process started so far
+            self.start_world()
+            self.session = open_session(ZenohConfig(connect=(loopback(self.world_port),)))
+            self.session.declare_subscriber(self.keys.status, self._on_status)
+            self.start_aerial()
+            for rid in range(self.sc.robots):
+                self.start_robot(rid)
+            todo = self._schedule()
             while self.children["world"].alive():
                 try:
                     st = self.status_q.get(timeout=0.02)
