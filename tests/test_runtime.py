@@ -283,7 +283,6 @@ def test_no_broadcast_stops_every_robot_then_the_team_converges(tmp_path, scenar
 
 def test_ctrl_c_leaves_no_process_and_no_port(tmp_path, scenario_file):
     """Ctrl-C while the team runs: exit code 130, no process and no port left."""
-    early = False
     out = tmp_path / "interrupted"
     proc = subprocess.Popen(
         [
@@ -307,7 +306,7 @@ def test_ctrl_c_leaves_no_process_and_no_port(tmp_path, scenario_file):
     ports: set[int] = set()
     try:
         deadline = time.monotonic() + 180  # generous: process start-up is slow on a loaded machine
-        while time.monotonic() < deadline and len(ports) < (1 if early else 5):
+        while time.monotonic() < deadline and len(ports) < 5:
             for pid in _processes_mentioning(str(out)):
                 try:
                     cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
@@ -315,10 +314,10 @@ def test_ctrl_c_leaves_no_process_and_no_port(tmp_path, scenario_file):
                     continue
                 ports |= {int(p) for p in re.findall(r"--listen tcp/127\.0\.0\.1:(\d+)", cmd)}
             time.sleep(0.2)
-        assert len(ports) == (1 if early else 5), ports
-        while not early and time.monotonic() < deadline and not any(_port_open(p) for p in ports):
+        assert len(ports) == 5, ports
+        while time.monotonic() < deadline and not any(_port_open(p) for p in ports):
             time.sleep(0.2)
-        time.sleep(0.0 if early else 1.0)
+        time.sleep(1.0)
         os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
         code = proc.wait(60)
     finally:
