@@ -32,7 +32,8 @@ on one robot's own view; ``team_avoidance`` on the whole team at once; they agre
 
 The abstract term needs limiting too (Eq. 15 with authority): no null-space motion can separate a packed
 cluster that the abstract field compresses (the triads conserve the sum of squared distances). A robot in
-danger (closer than D to a neighbour; not merely near) therefore keeps only the non-compressive part of the field, u~_i = mu_dot + A_+ (q_i - mu), with
+danger (closer than D to a neighbour; not merely near) therefore keeps only the non-compressive part of
+the field, u~_i = mu_dot + A_+ (q_i - mu), with
 A_+ the positive semi-definite part of the symmetric field matrix A (``noncompressive_part``): between two
 robots in danger the abstract term then gives (u~_i - u~_j) . q_ij = q_ij^T A_+ q_ij >= 0.
 """
@@ -126,8 +127,8 @@ class AvoidanceConfig:
 
 @dataclass(frozen=True)
 class AvoidanceResult:
-    """u^ (N, 2), which robots are in danger (closer than D to a neighbour, Eq. 12) (N,), and the triads that acted: (T, 3) indices
-    (i, j, k) with their lambdas (T,)."""
+    """u^ (N, 2), which robots are in danger (closer than D to a neighbour, Eq. 12) (N,), and the triads
+    that acted: (T, 3) indices (i, j, k) with their lambdas (T,)."""
 
     u_hat: Array
     danger: NDArray[np.bool_]
@@ -136,7 +137,7 @@ class AvoidanceResult:
 
 
 def triad_gain(dist: ArrayLike, config: AvoidanceConfig) -> Array:
-    """|lambda| of Eq. 19 with the reach R for 2 eps + delta: alpha 2 eps / R (R / d - 1), zero from d = R on."""
+    """|lambda| of Eq. 19 with the reach R for 2 eps + delta: alpha 2 eps / R (R / d - 1), zero from R on."""
     dist = np.asarray(dist, dtype=float)
     eps2, big = 2 * config.epsilon, config.reach
     return np.maximum(config.alpha * (eps2 / big) * (big / dist - 1.0), 0.0)
@@ -331,7 +332,8 @@ def _free_within(fx: Array, fy: Array, mx: Array, my: Array, rho: float
     order = np.argsort(key)
     skey = key[order]
     mcx = np.floor((mx - x0) / rho)
-    # the keys round at about 1e-16 of their size; the window is padded far beyond that, the exact test decides
+    # the keys round at about 1e-16 of their size; the window is padded far beyond that; the exact test
+    # decides
     pad = 1e-6 + 1e-12 * span * (float(max(fcx.max(), mcx.max())) + 2.0)
     probe = ((mcx[None, :] + np.array([-1.0, 0.0, 1.0])[:, None]) * span + (my - y0)[None, :]).ravel()
     lo = np.searchsorted(skey, probe - (rho + pad), "left")

@@ -96,7 +96,8 @@ class Simulation:
         """The avoidance rule (Section III-B), or None with avoidance off."""
         # the near pairs (closer than the triads' reach R); everything else the rule needs follows from them
         # and the positions
-        self.sensor = NeighbourSensor(self.avoidance.reach if self.avoidance else 1.0, scenario.avoidance.skin)
+        reach = self.avoidance.reach if self.avoidance else 1.0
+        self.sensor = NeighbourSensor(reach, scenario.avoidance.skin)
         self.last_avoidance: AvoidanceResult | None = None
         self.k = 0
         self.t = 0.0
@@ -122,7 +123,8 @@ class Simulation:
         q = self.world.q
         # the true a of the record is the aerial robot's own estimate when that is phi(q) with the same
         # theta history (the truth estimator): computed once
-        same = type(self.agent.estimator) is TruthEstimator and self.agent.estimator.theta_ref == self.truth.theta_ref
+        own = self.agent.estimator
+        same = type(own) is TruthEstimator and own.theta_ref == self.truth.theta_ref
         decision = self.agent.decide(self.t, q, self.world.heading)
         est, a_des, a_b, a_dot = decision.estimate, decision.a_des, decision.a, decision.a_dot
         self.bus.publish(Broadcast(stamp=self.t, a=a_b, a_dot=a_dot, seq=self.k))

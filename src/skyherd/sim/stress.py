@@ -30,7 +30,8 @@ def trial_scenario(scenario: str, n: int, seed: int, mode: str, duration: float 
     """The scenario of one stress trial and the sinusoid's shape scale (``stress_trial``)."""
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    data = load_scenario(scenario).model_dump()
+    base = load_scenario(scenario)
+    data = base.model_dump()
     data.update(robots=n, seed=seed)
     if duration is not None:
         data["duration"] = duration
@@ -38,13 +39,12 @@ def trial_scenario(scenario: str, n: int, seed: int, mode: str, duration: float 
     scale = 1.0
     if min_shape is not None and data["trajectory"]["kind"] == "sinusoid":
         tr = data["trajectory"]
-        rho = load_scenario(scenario).packing_radius()
+        rho = base.packing_radius()
         scale = max(1.0, min_shape * admissible_min(n, rho) / float(np.sqrt(tr["s1"] * tr["s2"])))
         tr["s1"], tr["s2"] = tr["s1"] * scale, tr["s2"] * scale
         start = data["start"]
         if scale > 1.0 and start.get("kind") == "grid":
-            n0 = int(load_scenario(scenario).robots)
-            start["spacing"] = float(start["spacing"]) * float(np.sqrt(scale * n0 / n))
+            start["spacing"] = float(start["spacing"]) * float(np.sqrt(scale * base.robots / n))
     if backend is not None:
         data["backend"] = backend
     if mode == "repulsion":
