@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import random_team
 from hypothesis import given
 from hypothesis import strategies as st
 
-from conftest import random_team
 from skyherd.abstraction import abstract_state, jacobian, nearest_representative, to_covariance
 from skyherd.abstraction.ellipse import abstract_error, from_covariance, wrap_half_pi
 from skyherd.errors import TeamStateError
@@ -31,7 +31,12 @@ def test_permutation_invariance(seed: int, n: int) -> None:
     np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
 
 
-@given(seed=seeds, n=sizes, angle=st.floats(-np.pi, np.pi), shift=st.tuples(st.floats(-50, 50), st.floats(-50, 50)))
+@given(
+    seed=seeds,
+    n=sizes,
+    angle=st.floats(-np.pi, np.pi),
+    shift=st.tuples(st.floats(-50, 50), st.floats(-50, 50)),
+)
 def test_se2_equivariance(seed: int, n: int, angle: float, shift: tuple[float, float]) -> None:
     rng = np.random.default_rng(seed)
     q = random_team(rng, n)
@@ -64,7 +69,9 @@ def test_nearest_representative_is_same_ellipse_and_near(seed: int, theta_ref: f
     b = nearest_representative(a, theta_ref)
     assert abs(b[2] - theta_ref) <= np.pi / 4 + 1e-12
     assert same_ellipse(a, b)
-    np.testing.assert_allclose(abstract_state(random_team(np.random.default_rng(seed), 9), theta_ref), b, atol=1e-9)
+    np.testing.assert_allclose(
+        abstract_state(random_team(np.random.default_rng(seed), 9), theta_ref), b, atol=1e-9
+    )
 
 
 @given(seed=seeds)

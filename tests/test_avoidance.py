@@ -19,8 +19,8 @@ from skyherd.ground.avoidance import (
     AvoidanceConfig,
     avoidance_from_pairs,
     danger_pairs,
-    near_pairs,
     in_danger,
+    near_pairs,
     noncompressive_part,
     null_space_residual,
     robot_avoidance,
@@ -280,11 +280,17 @@ def test_the_third_search_finds_exactly_the_free_robots_within_rho(seed: int, nf
     rng = np.random.default_rng(seed)
     rho = 0.9
     free = np.round(rng.uniform(-3, 3, (nf, 2)) / 0.45) * 0.45 if seed % 2 else rng.uniform(-3, 3, (nf, 2))
-    mids = np.round(rng.uniform(-3, 3, (nm, 2)) / 0.45) * 0.45 if seed % 3 == 0 else rng.uniform(-3, 3, (nm, 2))
+    mids = (
+        np.round(rng.uniform(-3, 3, (nm, 2)) / 0.45) * 0.45 if seed % 3 == 0 else rng.uniform(-3, 3, (nm, 2))
+    )
     a_of, k_of = _free_within(free[:, 0], free[:, 1], mids[:, 0], mids[:, 1], rho)
     got = set(zip(a_of.tolist(), k_of.tolist()))
-    want = {(a, k) for a in range(nm) for k in range(nf)
-            if (free[k, 0] - mids[a, 0]) ** 2 + (free[k, 1] - mids[a, 1]) ** 2 < rho * rho}
+    want = {
+        (a, k)
+        for a in range(nm)
+        for k in range(nf)
+        if (free[k, 0] - mids[a, 0]) ** 2 + (free[k, 1] - mids[a, 1]) ** 2 < rho * rho
+    }
     assert got == want and len(got) == a_of.size
 
 

@@ -12,8 +12,7 @@ import pytest
 from click.testing import CliRunner
 
 from skyherd.abstraction.phi import jacobian
-from skyherd.cli import cli
-from skyherd.cli import bench, run, stress  # noqa: F401  (register commands)
+from skyherd.cli import bench, cli, run, stress  # noqa: F401  (register commands)
 from skyherd.sim.scenario import load_scenario, parse_scenario
 from skyherd.sim.simulator import ShapeRaisedWarning, Simulation
 from skyherd.sim.stress import aggregate, mse_ratio, stress_trial
@@ -104,20 +103,43 @@ def invoke(*args: str):
 
 
 def test_cli_run_no_avoidance(tmp_path: Path) -> None:
-    r = invoke("run", "crowd", "--robots", "9", "--duration", "1", "--no-figures", "--no-avoidance",
-               "--out", str(tmp_path / "a"))
+    r = invoke(
+        "run",
+        "crowd",
+        "--robots",
+        "9",
+        "--duration",
+        "1",
+        "--no-figures",
+        "--no-avoidance",
+        "--out",
+        str(tmp_path / "a"),
+    )
     assert r.exit_code == 0, r.output
     s = json.loads((tmp_path / "a" / "summary.json").read_text())
     assert s["avoidance"]["enabled"] is False and "shape_raised_steps" in s
-    r = invoke("run", "crowd", "--robots", "9", "--duration", "1", "--no-figures", "--out", str(tmp_path / "b"))
+    r = invoke(
+        "run", "crowd", "--robots", "9", "--duration", "1", "--no-figures", "--out", str(tmp_path / "b")
+    )
     assert r.exit_code == 0, r.output
     assert json.loads((tmp_path / "b" / "summary.json").read_text())["avoidance"]["enabled"] is True
 
 
 def test_cli_stress_writes_json(tmp_path: Path) -> None:
     out = tmp_path / "stress.json"
-    r = invoke("stress", "--trials", "1", "--robots", "9", "--scenarios", "crowd", "--duration", "2",
-               "--json", str(out))
+    r = invoke(
+        "stress",
+        "--trials",
+        "1",
+        "--robots",
+        "9",
+        "--scenarios",
+        "crowd",
+        "--duration",
+        "2",
+        "--json",
+        str(out),
+    )
     assert r.exit_code == 0, r.output
     data = json.loads(out.read_text())
     assert len(data["rows"]) == 3 and len(data["runs"]) == 3
@@ -157,7 +179,9 @@ def test_stress_keeps_the_paper_sinusoid_and_scales_an_inadmissible_one() -> Non
     big = stress_trial("sinusoid", 100, 0, "triads", duration=0.2)
     kept = stress_trial("sinusoid", 100, 0, "triads", duration=0.2, min_shape=None)
     assert small["shape_scale"] == 1.0
-    assert big["shape_scale"] == pytest.approx(2 * 100 * 0.225**2 / (4 * np.pi / (2 * np.sqrt(3))) / np.sqrt(1.5))
+    assert big["shape_scale"] == pytest.approx(
+        2 * 100 * 0.225**2 / (4 * np.pi / (2 * np.sqrt(3))) / np.sqrt(1.5)
+    )
     assert big["shape_raised_steps"] == 0 and kept["shape_raised_steps"] > 0
 
 

@@ -10,8 +10,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from skyherd.cli import cli, main  # noqa: F401
-from skyherd.cli import bench, reproduce, run  # noqa: F401  (register commands)
+from skyherd.cli import bench, cli, main, reproduce, run  # noqa: F401  # noqa: F401  (register commands)
 
 
 def invoke(*args: str):
@@ -44,8 +43,19 @@ def test_run_writes_artifacts(tmp_path: Path) -> None:
 
 
 def test_overrides(tmp_path: Path) -> None:
-    res = invoke("run", "waypoints", "--out", str(tmp_path), "--robots", "6", "--duration", "1", "--seed", "9",
-                 "--no-figures")
+    res = invoke(
+        "run",
+        "waypoints",
+        "--out",
+        str(tmp_path),
+        "--robots",
+        "6",
+        "--duration",
+        "1",
+        "--seed",
+        "9",
+        "--no-figures",
+    )
     assert res.exit_code == 0, res.output
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert (summary["N"], summary["seed"], summary["duration"]) == (6, 9, 1.0)
@@ -63,14 +73,26 @@ BAD = [
     (GOOD.replace("[1.0, 1.0, 0.5, 1.0, 0.5]", "[1.0, 1.0, 0.5, 1.0, 0.0]"), "must be positive"),
     (GOOD.replace("[1.0, 1.0, 0.5, 1.0, 0.5]", "[1.0, 1.0, 0.5]"), "trajectory.points"),
     ("this is = = not toml", "not valid TOML"),
-    (GOOD.replace("robots = 5", "robots = 3") + '\n[start]\nkind = "poses"\nposes = [[0, 0, 0], [nan, 1, 0], [2, 2, 0]]\n',
-     "not finite"),
-    (GOOD.replace("robots = 5", "robots = 3") + '\n[start]\nkind = "poses"\nposes = [[0, 0, 0], [1, 1, 0]]\n',
-     "lists 2 robots but robots = 3"),
-    (GOOD.replace("robots = 5", "robots = 4") + '\n[start]\nkind = "poses"\nposes = [[1, 1, 0], [1, 1, 0], [1, 1, 0], [1, 1, 0]]\n',
-     "at one point"),
-    (GOOD.replace("robots = 5", "robots = 4") + '\n[start]\nkind = "poses"\nposes = [[0, 0, 0], [1, 1, 0], [2, 2, 0], [3, 3, 0]]\n',
-     "on one line"),
+    (
+        GOOD.replace("robots = 5", "robots = 3")
+        + '\n[start]\nkind = "poses"\nposes = [[0, 0, 0], [nan, 1, 0], [2, 2, 0]]\n',
+        "not finite",
+    ),
+    (
+        GOOD.replace("robots = 5", "robots = 3")
+        + '\n[start]\nkind = "poses"\nposes = [[0, 0, 0], [1, 1, 0]]\n',
+        "lists 2 robots but robots = 3",
+    ),
+    (
+        GOOD.replace("robots = 5", "robots = 4")
+        + '\n[start]\nkind = "poses"\nposes = [[1, 1, 0], [1, 1, 0], [1, 1, 0], [1, 1, 0]]\n',
+        "at one point",
+    ),
+    (
+        GOOD.replace("robots = 5", "robots = 4")
+        + '\n[start]\nkind = "poses"\nposes = [[0, 0, 0], [1, 1, 0], [2, 2, 0], [3, 3, 0]]\n',
+        "on one line",
+    ),
 ]
 
 
@@ -95,8 +117,9 @@ def test_robots_option_is_validated(tmp_path: Path) -> None:
 
 def test_console_script_reports_errors_without_traceback(tmp_path: Path) -> None:
     """The installed entry point itself, in a fresh process."""
-    proc = subprocess.run([sys.executable, "-m", "skyherd", "run", write(tmp_path, BAD[5][0])],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "skyherd", "run", write(tmp_path, BAD[5][0])], capture_output=True, text=True
+    )
     assert proc.returncode == 2
     assert "robot.v_min" in proc.stderr and "Traceback" not in proc.stderr
 

@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import random_team
 from hypothesis import given
 from hypothesis import strategies as st
 
-from conftest import random_team
 from skyherd.abstraction import abstract_state, to_covariance, velocity_field
 from skyherd.abstraction.ellipse import abstract_error
 from skyherd.abstraction.field import sigma_dot
-from skyherd.aerial.controller import AbstractController, ControllerConfig, fastest_robot_speed
 from skyherd.aerial.broadcast import SIZE, Broadcast, MessageError
+from skyherd.aerial.controller import AbstractController, ControllerConfig, fastest_robot_speed
 from skyherd.errors import ShapeCommandError
 
 seeds = st.integers(min_value=0, max_value=2**32 - 1)
@@ -100,12 +100,15 @@ def test_broadcast_round_trip_and_constant_size(rng: np.random.Generator) -> Non
     np.testing.assert_array_equal(back.a_dot, msg.a_dot)
 
 
-@pytest.mark.parametrize("mutate, match", [
-    (lambda b: b[:-1], "104 bytes"),
-    (lambda b: b"XXXX" + b[4:], "magic"),
-    (lambda b: b[:4] + (9).to_bytes(2, "little") + b[6:], "version"),
-    (lambda b: b[:24] + np.array([np.nan]).tobytes() + b[32:], "non-finite"),
-])
+@pytest.mark.parametrize(
+    "mutate, match",
+    [
+        (lambda b: b[:-1], "104 bytes"),
+        (lambda b: b"XXXX" + b[4:], "magic"),
+        (lambda b: b[:4] + (9).to_bytes(2, "little") + b[6:], "version"),
+        (lambda b: b[:24] + np.array([np.nan]).tobytes() + b[32:], "non-finite"),
+    ],
+)
 def test_malformed_broadcasts_are_rejected(mutate, match) -> None:
     data = Broadcast(stamp=0.0, a=np.ones(5), a_dot=np.zeros(5)).to_bytes()
     with pytest.raises(MessageError, match=match):

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import random_team
 from hypothesis import given
 from hypothesis import strategies as st
 
-from conftest import random_team
 from skyherd.abstraction import abstract_state, jacobian, velocity_field, velocity_field_lyapunov
 from skyherd.abstraction.field import field_matrix, lyapunov_field_matrix, sigma_dot, solve_symmetric_lyapunov
 

@@ -118,8 +118,11 @@ def test_a_run_whose_team_crosses_s1_equal_s2():
     data = load_scenario("waypoints").model_dump()
     data.update(robots=9, duration=30.0, estimator="tracker", seed=2)
     data["start"].update(spacing=0.9, jitter=0.05)
-    data["trajectory"] = {"kind": "waypoints", "hold": 15.0,
-                          "points": [(0.0, 0.0, 0.0, 1.0, 0.5), (0.0, 0.0, 0.0, 0.5, 1.0)]}
+    data["trajectory"] = {
+        "kind": "waypoints",
+        "hold": 15.0,
+        "points": [(0.0, 0.0, 0.0, 1.0, 0.5), (0.0, 0.0, 0.0, 0.5, 1.0)],
+    }
     data["metrics"]["settle"] = 10.0
     res = Simulation(parse_scenario(data, "crossing")).run()
     a, est, t = res.arrays["a"], res.arrays["a_est"], res.arrays["t"]

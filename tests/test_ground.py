@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from skyherd.abstraction import velocity_field
 from skyherd.aerial.broadcast import Broadcast
 from skyherd.errors import ScenarioError
 from skyherd.ground import (
@@ -20,7 +21,6 @@ from skyherd.ground import (
     unicycle_to_wheels,
     wheels_to_unicycle,
 )
-from skyherd.abstraction import velocity_field
 from skyherd.world.kinematic import KinematicWorld, half_turn
 
 seeds = st.integers(min_value=0, max_value=2**32 - 1)
@@ -42,11 +42,15 @@ def test_eq3_inverse_round_trip(seed: int, offset: float) -> None:
 def test_eq3_matches_the_offset_point_derivative() -> None:
     """Differentiate P = p + L (cos th, sin th) numerically along (v, omega)."""
     L, th, v, w, h = 0.07, 0.4, 0.3, -0.8, 1e-6
+
     def point(t: float) -> np.ndarray:
         ang = th + w * t
         return np.array([v * t * np.cos(th), v * t * np.sin(th)]) + L * np.array([np.cos(ang), np.sin(ang)])
+
     num = (point(h) - point(-h)) / (2 * h)
-    np.testing.assert_allclose(unicycle_to_reference(v, w, np.array([np.cos(th), np.sin(th)]), L), num, atol=1e-8)
+    np.testing.assert_allclose(
+        unicycle_to_reference(v, w, np.array([np.cos(th), np.sin(th)]), L), num, atol=1e-8
+    )
 
 
 def test_saturation_keeps_curvature_and_limit(rng: np.random.Generator) -> None:

@@ -271,8 +271,10 @@ def test_time_to_converge_needs_the_error_to_stay_small():
 def test_process_commands_turn_bad_options_into_one_line(args, why):
     from click.testing import CliRunner
 
-    from skyherd.cli import cli
-    from skyherd.cli import processes  # noqa: F401
+    from skyherd.cli import (
+        cli,
+        processes,  # noqa: F401
+    )
 
     res = CliRunner().invoke(cli, args)
     assert res.exit_code == 2

@@ -9,22 +9,24 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-import skyherd.world.physics  # noqa: E402,F401  (chooses MUJOCO_GL before MuJoCo is imported)
+import skyherd.world.physics  # noqa: F401  (chooses MUJOCO_GL before MuJoCo is imported)
 
 try:
     import mujoco
 except Exception as err:  # ImportError, or an OpenGL backend named by MUJOCO_GL that is missing
-    pytest.skip(f"MuJoCo is not importable here: {err!r} (the mujoco backend needs skyherd[physics])",
-                allow_module_level=True)
+    pytest.skip(
+        f"MuJoCo is not importable here: {err!r} (the mujoco backend needs skyherd[physics])",
+        allow_module_level=True,
+    )
 
-from skyherd.errors import ScenarioError  # noqa: E402
-from skyherd.ground.robot import SCARAB, DiffDrive  # noqa: E402
-from skyherd.sim.output import write_run  # noqa: E402
-from skyherd.sim.scenario import load_scenario, parse_scenario  # noqa: E402
-from skyherd.sim.simulator import Simulation  # noqa: E402
-from skyherd.world import make_world  # noqa: E402
-from skyherd.world.kinematic import KinematicWorld  # noqa: E402
-from skyherd.world.physics import ModelError, MujocoWorld, PhysicsError, ScarabBody, team_mjcf  # noqa: E402
+from skyherd.errors import ScenarioError
+from skyherd.ground.robot import SCARAB, DiffDrive
+from skyherd.sim.output import write_run
+from skyherd.sim.scenario import load_scenario, parse_scenario
+from skyherd.sim.simulator import Simulation
+from skyherd.world import make_world
+from skyherd.world.kinematic import KinematicWorld
+from skyherd.world.physics import ModelError, MujocoWorld, PhysicsError, ScarabBody, team_mjcf
 
 DT = 0.02
 
@@ -74,20 +76,23 @@ def test_a_robot_at_rest_stays_put() -> None:
     assert np.allclose(world.poses(), start, atol=1e-4)
 
 
-@pytest.mark.parametrize("change,words", [
-    ({"clearance": 0.2}, "physics.clearance"),
-    ({"wheel_radius": 0.2}, "physics.wheel_radius"),
-    ({"wheel_radius": 0.02}, "physics.wheel_radius"),
-    ({"wheel_width": 0.3}, "physics.wheel_width"),
-    ({"caster_x": -0.2}, "physics.caster_x"),
-    ({"caster_x": -0.05}, "caster inside a wheel"),
-    ({"length": 0.4}, "circumscribing radius"),
-    ({"battery_x": 0.05}, "tip over"),
-    ({"torque_max": 0.5}, "tip it onto its front"),
-    ({"chassis_mass": -1.0}, "physics.chassis_mass must be positive"),
-    ({"height": float("nan")}, "physics.height must be positive"),
-    ({"timestep": 0.1}, "physics.timestep"),
-])
+@pytest.mark.parametrize(
+    "change,words",
+    [
+        ({"clearance": 0.2}, "physics.clearance"),
+        ({"wheel_radius": 0.2}, "physics.wheel_radius"),
+        ({"wheel_radius": 0.02}, "physics.wheel_radius"),
+        ({"wheel_width": 0.3}, "physics.wheel_width"),
+        ({"caster_x": -0.2}, "physics.caster_x"),
+        ({"caster_x": -0.05}, "caster inside a wheel"),
+        ({"length": 0.4}, "circumscribing radius"),
+        ({"battery_x": 0.05}, "tip over"),
+        ({"torque_max": 0.5}, "tip it onto its front"),
+        ({"chassis_mass": -1.0}, "physics.chassis_mass must be positive"),
+        ({"height": float("nan")}, "physics.height must be positive"),
+        ({"timestep": 0.1}, "physics.timestep"),
+    ],
+)
 def test_model_builder_rejects_impossible_bodies(change: dict, words: str) -> None:
     body = replace(ScarabBody(), **change)
     with pytest.raises(ModelError, match=None) as err:
@@ -178,7 +183,9 @@ def test_physics_follows_the_kinematic_world_closely() -> None:
         phys.step(left, right, DT)
         kin.step(left, right, DT)
     gap = np.linalg.norm(phys.q - kin.q, axis=1)
-    assert gap.max() < 0.03  # 3 s, ~0.45 m of travel: the motors' start-up lag and the sinking wheels cost < 3 cm
+    assert (
+        gap.max() < 0.03
+    )  # 3 s, ~0.45 m of travel: the motors' start-up lag and the sinking wheels cost < 3 cm
     assert gap.max() > 0.0  # and it is not the kinematic world under another name
 
 
@@ -252,12 +259,13 @@ def test_cli_run_and_reproduce_take_the_backend(tmp_path, monkeypatch) -> None:
     from click.testing import CliRunner
 
     from skyherd.cli import cli
-    from skyherd.cli import reproduce as cli_reproduce, run as _run  # noqa: F401  (registers the commands)
+    from skyherd.cli import reproduce as cli_reproduce
     from skyherd.sim.reproduce import table1_rows
 
     out = tmp_path / "run"
-    res = CliRunner().invoke(cli, ["run", "waypoints", "--backend", "mujoco", "--duration", "1", "--out", str(out),
-                                   "--no-figures"])
+    res = CliRunner().invoke(
+        cli, ["run", "waypoints", "--backend", "mujoco", "--duration", "1", "--out", str(out), "--no-figures"]
+    )
     assert res.exit_code == 0, res.output
     summary = json.loads((out / "summary.json").read_text())
     assert summary["backend"] == "mujoco" and summary["contacts"] == 0
@@ -269,13 +277,17 @@ def test_cli_run_and_reproduce_take_the_backend(tmp_path, monkeypatch) -> None:
 
     monkeypatch.setattr(cli_reproduce, "table1_rows", short_rows)
     path = tmp_path / "t1.json"
-    res = CliRunner().invoke(cli, ["reproduce", "table1", "--backend", "mujoco", "--trials", "1", "--robots", "4",
-                                   "--json", str(path)])
+    res = CliRunner().invoke(
+        cli,
+        ["reproduce", "table1", "--backend", "mujoco", "--trials", "1", "--robots", "4", "--json", str(path)],
+    )
     assert res.exit_code == 0, res.output
     doc = json.loads(path.read_text())
     assert [r["backend"] for r in doc["rows"]] == ["mujoco"] * 3
     assert [r["backend"] for r in doc["kinematic"]] == ["kinematic"] * 3
-    assert all(r["contacts"] == 0 for r in doc["rows"]) and all(r["contacts"] is None for r in doc["kinematic"])
+    assert all(r["contacts"] == 0 for r in doc["rows"]) and all(
+        r["contacts"] is None for r in doc["kinematic"]
+    )
     assert res.output.count("mujoco") >= 3 and res.output.count("kinematic") >= 3
 
 

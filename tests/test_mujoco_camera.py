@@ -10,17 +10,19 @@ import skyherd.world.physics  # noqa: F401  (chooses MUJOCO_GL before MuJoCo is 
 try:
     import mujoco  # noqa: F401
 except Exception as err:  # ImportError, or an OpenGL backend named by MUJOCO_GL that is missing
-    pytest.skip(f"MuJoCo is not importable here: {err!r} (the mujoco backend needs skyherd[physics])",
-                allow_module_level=True)
+    pytest.skip(
+        f"MuJoCo is not importable here: {err!r} (the mujoco backend needs skyherd[physics])",
+        allow_module_level=True,
+    )
 pytest.importorskip("cv2", reason="the camera estimator needs OpenCV (skyherd[camera])")
 
-from skyherd.aerial.perception.camera import CameraConfig, camera_pose  # noqa: E402
-from skyherd.aerial.perception.markers import MarkerConfig, MarkerRenderer, SensorConfig, detect  # noqa: E402
-from skyherd.errors import ScenarioError  # noqa: E402
-from skyherd.ground.robot import SCARAB  # noqa: E402
-from skyherd.sim.scenario import load_scenario, parse_scenario  # noqa: E402
-from skyherd.world.physics import MujocoWorld  # noqa: E402
-from skyherd.world.physics.camera import (  # noqa: E402
+from skyherd.aerial.perception.camera import CameraConfig, camera_pose
+from skyherd.aerial.perception.markers import MarkerConfig, MarkerRenderer, SensorConfig, detect
+from skyherd.errors import ScenarioError
+from skyherd.ground.robot import SCARAB
+from skyherd.sim.scenario import load_scenario, parse_scenario
+from skyherd.world.physics import MujocoWorld
+from skyherd.world.physics.camera import (
     MujocoMarkerRenderer,
     RenderError,
     attach_renderer,
@@ -29,7 +31,9 @@ from skyherd.world.physics.camera import (  # noqa: E402
 
 _OK, _WHY = offscreen_available()
 needs_gl = pytest.mark.skipif(
-    not _OK, reason=f"{_WHY}; install Debian's libegl1 libegl-mesa0 libgl1-mesa-dri (EGL) or libosmesa6 (OSMesa)")
+    not _OK,
+    reason=f"{_WHY}; install Debian's libegl1 libegl-mesa0 libgl1-mesa-dri (EGL) or libosmesa6 (OSMesa)",
+)
 
 
 def _team(n_side: int = 4, seed: int = 3) -> np.ndarray:
@@ -45,7 +49,9 @@ def _match(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 @needs_gl
-@pytest.mark.parametrize("cx,cy,yaw,tilt", [(None, None, 0.0, (0.0, 0.0)), (300.0, 250.0, 0.7, (0.05, -0.03))])
+@pytest.mark.parametrize(
+    "cx,cy,yaw,tilt", [(None, None, 0.0, (0.0, 0.0)), (300.0, 250.0, 0.7, (0.05, -0.03))]
+)
 def test_rendered_markers_land_where_the_pinhole_model_puts_them(cx, cy, yaw, tilt) -> None:
     world = MujocoWorld(_team(), SCARAB)
     cam = CameraConfig(cx=cx, cy=cy)

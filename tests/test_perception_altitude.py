@@ -7,21 +7,24 @@ import pytest
 
 pytest.importorskip("cv2")
 
-from skyherd.aerial.perception.altitude import AltitudeConfig, AltitudePolicy, fit_altitude  # noqa: E402
-from skyherd.aerial.perception.camera import CameraConfig, camera_pose, in_image, project  # noqa: E402
-from skyherd.errors import SkyherdError  # noqa: E402
-from skyherd.sim.scenario import load_scenario, parse_scenario  # noqa: E402
-from skyherd.sim.simulator import Simulation  # noqa: E402
-from skyherd.viz.camera_figures import ellipse_points  # noqa: E402
+from skyherd.aerial.perception.altitude import AltitudeConfig, AltitudePolicy, fit_altitude
+from skyherd.aerial.perception.camera import CameraConfig, camera_pose, in_image, project
+from skyherd.errors import SkyherdError
+from skyherd.sim.scenario import load_scenario, parse_scenario
+from skyherd.sim.simulator import Simulation
+from skyherd.viz.camera_figures import ellipse_points
 
 H = 0.222
 
 
-@pytest.mark.parametrize("a, yaw", [
-    (np.array([0.0, 0.0, 0.0, 1.5, 1.0]), 0.0),
-    (np.array([2.0, -1.0, 0.7, 4.0, 0.5]), 0.3),
-    (np.array([-1.0, 3.0, -1.2, 0.3, 2.0]), -2.0),
-])
+@pytest.mark.parametrize(
+    "a, yaw",
+    [
+        (np.array([0.0, 0.0, 0.0, 1.5, 1.0]), 0.0),
+        (np.array([2.0, -1.0, 0.7, 4.0, 0.5]), 0.3),
+        (np.array([-1.0, 3.0, -1.2, 0.3, 2.0]), -2.0),
+    ],
+)
 def test_fitted_altitude_just_holds_the_ellipse(a, yaw):
     cam = CameraConfig(fx=220.0, fy=200.0)
     cfg = AltitudeConfig(margin=0.0, border=0)

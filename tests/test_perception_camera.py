@@ -9,18 +9,23 @@ from hypothesis import strategies as st
 
 pytest.importorskip("cv2")
 
-from skyherd.abstraction.ellipse import abstract_error  # noqa: E402
-from skyherd.abstraction.phi import abstract_state  # noqa: E402
-from skyherd.aerial.estimator import Observation  # noqa: E402
-from skyherd.aerial.perception.camera import (  # noqa: E402
-    CameraConfig, CameraError, back_project, camera_pose, in_image, project,
+from skyherd.abstraction.ellipse import abstract_error
+from skyherd.abstraction.phi import abstract_state
+from skyherd.aerial.estimator import Observation
+from skyherd.aerial.perception.camera import (
+    CameraConfig,
+    CameraError,
+    back_project,
+    camera_pose,
+    in_image,
+    project,
 )
-from skyherd.aerial.perception.estimators import CameraEstimator  # noqa: E402
-from skyherd.aerial.perception.filter import FilterConfig  # noqa: E402
-from skyherd.aerial.perception.markers import MarkerConfig, MarkerRenderer, SensorConfig, detect  # noqa: E402
-from skyherd.aerial.perception.pose import PoseErrorConfig  # noqa: E402
-from skyherd.errors import ScenarioError  # noqa: E402
-from skyherd.sim.scenario import load_scenario, parse_scenario  # noqa: E402
+from skyherd.aerial.perception.estimators import CameraEstimator
+from skyherd.aerial.perception.filter import FilterConfig
+from skyherd.aerial.perception.markers import MarkerConfig, MarkerRenderer, SensorConfig, detect
+from skyherd.aerial.perception.pose import PoseErrorConfig
+from skyherd.errors import ScenarioError
+from skyherd.sim.scenario import load_scenario, parse_scenario
 
 L = 0.05
 
@@ -28,16 +33,24 @@ L = 0.05
 def cameras():
     return st.builds(
         CameraConfig,
-        width=st.integers(64, 1280), height=st.integers(64, 960),
-        fx=st.floats(80, 2000), fy=st.floats(80, 2000),
+        width=st.integers(64, 1280),
+        height=st.integers(64, 960),
+        fx=st.floats(80, 2000),
+        fy=st.floats(80, 2000),
         mount_offset=st.tuples(*(st.floats(-0.3, 0.3),) * 3),
         mount_rpy=st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5), st.floats(-np.pi, np.pi)),
     )
 
 
 @settings(max_examples=60, deadline=None)
-@given(cam=cameras(), z=st.floats(1.0, 20.0), yaw=st.floats(-np.pi, np.pi), plane=st.floats(0.0, 0.5),
-       xy=st.tuples(st.floats(-50, 50), st.floats(-50, 50)), seed=st.integers(0, 2**31))
+@given(
+    cam=cameras(),
+    z=st.floats(1.0, 20.0),
+    yaw=st.floats(-np.pi, np.pi),
+    plane=st.floats(0.0, 0.5),
+    xy=st.tuples(st.floats(-50, 50), st.floats(-50, 50)),
+    seed=st.integers(0, 2**31),
+)
 def test_pixel_to_plane_and_back(cam, z, yaw, plane, xy, seed):
     """Pixels back-projected onto a plane and projected again land where they started."""
     pose = camera_pose(cam, (xy[0], xy[1], z + plane), yaw)
@@ -77,16 +90,19 @@ def test_rays_that_miss_the_plane_are_reported():
     assert not ok[0] and np.isnan(pts[0]).all()
 
 
-@pytest.mark.parametrize("kwargs, words", [
-    (dict(fx=0.0), "fx"),
-    (dict(fy=-3.0), "fy"),
-    (dict(fx=float("nan")), "fx"),
-    (dict(cx=700.0), "cx"),
-    (dict(cy=-5.0), "cy"),
-    (dict(width=8), "too small"),
-    (dict(width=640.5), "whole pixels"),
-    (dict(mount_rpy=(np.radians(70), 0.0, 0.0)), "tilts 70 degrees"),
-])
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        (dict(fx=0.0), "fx"),
+        (dict(fy=-3.0), "fy"),
+        (dict(fx=float("nan")), "fx"),
+        (dict(cx=700.0), "cx"),
+        (dict(cy=-5.0), "cy"),
+        (dict(width=8), "too small"),
+        (dict(width=640.5), "whole pixels"),
+        (dict(mount_rpy=(np.radians(70), 0.0, 0.0)), "tilts 70 degrees"),
+    ],
+)
 def test_bad_camera_parameters_rejected(kwargs, words):
     with pytest.raises(CameraError, match=words):
         CameraConfig(**kwargs)
@@ -143,8 +159,15 @@ def test_detected_centroids_are_sub_pixel():
 def _estimator(noise: bool = False, **cam) -> CameraEstimator:
     sensor = SensorConfig() if noise else SensorConfig(noise=0.0)
     pose_err = PoseErrorConfig() if noise else PoseErrorConfig(0, 0, 0, 0, 0)
-    return CameraEstimator(CameraConfig(**cam), MarkerConfig(), sensor, pose_err, L,
-                           np.random.default_rng(3), FilterConfig(kind="none"))
+    return CameraEstimator(
+        CameraConfig(**cam),
+        MarkerConfig(),
+        sensor,
+        pose_err,
+        L,
+        np.random.default_rng(3),
+        FilterConfig(kind="none"),
+    )
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -236,7 +259,10 @@ def test_table2_scenario_is_the_papers_experiment():
     sc = table2_scenario()
     assert sc.robots == 4 and sc.robot.v_min == 0.03 and sc.estimator == "camera"
     assert sc.aerial.z_des == 1.5 and sc.aerial.start[2] == 1.5 and sc.perception.altitude.mode == "fixed"
-    assert [tuple(p) for p in sc.trajectory.points] == [(1.0, 1.0, 0.5, 1.0, 0.5), (1.0, -1.0, -0.5, 0.5, 1.0)]
+    assert [tuple(p) for p in sc.trajectory.points] == [
+        (1.0, 1.0, 0.5, 1.0, 0.5),
+        (1.0, -1.0, -0.5, 0.5, 1.0),
+    ]
     paper = {"xy": 0.001, "theta": 0.008, "shape": 0.017}
     assert matches_table2({"mse": {"xy": 0.0014, "theta": 0.0, "shape": 0.0}, "paper": paper})
     assert not matches_table2({"mse": {"xy": 0.0016, "theta": 0.0, "shape": 0.0}, "paper": paper})

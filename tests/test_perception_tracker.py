@@ -47,8 +47,9 @@ def test_tracker_rate_and_dropouts():
 def test_tracker_estimator_is_close_to_the_truth_and_counts():
     axle, heading = _team(25, 3)
     q = axle + 0.05 * heading
-    est = TrackerEstimator(TrackerConfig(dropout=0.2, hold=0.0), 0.05, np.random.default_rng(4),
-                           FilterConfig(kind="none"))
+    est = TrackerEstimator(
+        TrackerConfig(dropout=0.2, hold=0.0), 0.05, np.random.default_rng(4), FilterConfig(kind="none")
+    )
     e = est.estimate(Observation(0.0, q, np.zeros(3), heading=heading))
     truth = abstract_state(q)
     assert 10 <= e.n_seen < 25
@@ -117,8 +118,22 @@ def test_cli_run_with_the_camera(tmp_path):
     from skyherd.cli import run as _  # noqa: F401  (registers the command)
 
     out = tmp_path / "cam"
-    r = CliRunner().invoke(cli, ["run", "sinusoid", "--estimator", "camera", "--duration", "3", "--robots", "9",
-                                 "--out", str(out), "--no-figures"])
+    r = CliRunner().invoke(
+        cli,
+        [
+            "run",
+            "sinusoid",
+            "--estimator",
+            "camera",
+            "--duration",
+            "3",
+            "--robots",
+            "9",
+            "--out",
+            str(out),
+            "--no-figures",
+        ],
+    )
     assert r.exit_code == 0, r.output
     assert "estimator camera" in r.output
     summary = json.loads((out / "summary.json").read_text())
@@ -148,15 +163,19 @@ def test_cli_rejects_a_bad_camera_with_one_line(tmp_path):
     from skyherd.cli import run as _  # noqa: F401
 
     path = tmp_path / "bad.toml"
-    path.write_text('name = "bad"\nrobots = 4\nestimator = "camera"\n[trajectory]\nkind = "waypoints"\n'
-                    'points = [[1.0, 1.0, 0.5, 1.0, 0.5]]\n[perception.camera]\nfx = -200.0\n')
+    path.write_text(
+        'name = "bad"\nrobots = 4\nestimator = "camera"\n[trajectory]\nkind = "waypoints"\n'
+        "points = [[1.0, 1.0, 0.5, 1.0, 0.5]]\n[perception.camera]\nfx = -200.0\n"
+    )
     r = CliRunner().invoke(cli, ["run", str(path), "--out", str(tmp_path / "o")])
     assert r.exit_code == 2
     assert "perception.camera.fx" in r.output and "Traceback" not in r.output
 
 
 def test_heading_free_observation_still_works_for_truth():
-    e = TruthEstimator().estimate(Observation(0.0, np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 2.0]]), np.zeros(3)))
+    e = TruthEstimator().estimate(
+        Observation(0.0, np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 2.0]]), np.zeros(3))
+    )
     assert e.n_seen == 3
 
 

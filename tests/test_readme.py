@@ -15,7 +15,7 @@ def test_library_example_drives_the_team_to_its_trajectory() -> None:
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
     example = next(b for b in blocks if "robot.step(poses[i], msg)" in b)
     scope: dict = {}
-    exec(compile(example.replace("print(", "_ = ("), "README example", "exec"), scope)  # noqa: S102
+    exec(compile(example.replace("print(", "_ = ("), "README example", "exec"), scope)
     from skyherd.abstraction.ellipse import abstract_error
 
     err = abstract_error(scope["abstract_state"](scope["q"], scope["theta"]), scope["wanted"](scope["t"])[0])

@@ -14,7 +14,11 @@ from skyherd.sim.simulator import Simulation
 
 def _scenario(points, hold=30.0, robots=9, v_min=0.0, form="abstract", seed=3, spacing=1.0, **extra):
     data = {
-        "name": "test", "robots": robots, "duration": hold * len(points), "dt": 0.05, "seed": seed,
+        "name": "test",
+        "robots": robots,
+        "duration": hold * len(points),
+        "dt": 0.05,
+        "seed": seed,
         "start": {"kind": "grid", "spacing": spacing, "jitter": 0.05},
         "robot": {"v_min": v_min},
         "controller": {"form": form},
@@ -33,10 +37,10 @@ def _final_error(result) -> np.ndarray:
 @pytest.mark.parametrize(
     "target",
     [
-        [1.0, -0.5, 0.2, 0.4, 1.2],    # s1 < s2
-        [0.0, 0.0, 1.4, 1.2, 0.3],     # theta far from the start
-        [0.5, 0.5, -1.2, 0.3, 1.5],    # both
-        [0.0, 1.0, 0.0, 0.8, 0.8],     # a circle
+        [1.0, -0.5, 0.2, 0.4, 1.2],  # s1 < s2
+        [0.0, 0.0, 1.4, 1.2, 0.3],  # theta far from the start
+        [0.5, 0.5, -1.2, 0.3, 1.5],  # both
+        [0.0, 1.0, 0.0, 0.8, 0.8],  # a circle
     ],
 )
 def test_converges_to_targets(form: str, target: list[float]) -> None:
@@ -58,7 +62,7 @@ def test_passes_through_a_circle(form: str) -> None:
     res = Simulation(_scenario(pts, form=form)).run()
     a = res.arrays["a"]
     gap = a[:, 3] - a[:, 4]
-    assert gap.max() > 0.9 and gap.min() < -0.9 or abs(gap).min() < 0.05
+    assert (gap.max() > 0.9 and gap.min() < -0.9) or abs(gap).min() < 0.05
     # the estimate never jumps by pi/2 between steps
     assert np.abs(np.diff(res.arrays["a_est"][:, 2])).max() < 0.5
     err = _final_error(res)
@@ -100,14 +104,36 @@ def test_artifacts_are_written(sinusoid_run) -> None:
     for name in ("trajectory.npz", "summary.json", "team.png", "squared_error.png", "aerial_3d.png"):
         assert (out / name).stat().st_size > 0
     summary = json.loads((out / "summary.json").read_text())
-    for key in ("scenario", "N", "seed", "dt", "epsilon", "delta", "v_min", "mse", "window", "mse_whole_run",
-                "min_separation", "collisions", "wall_time"):
+    for key in (
+        "scenario",
+        "N",
+        "seed",
+        "dt",
+        "epsilon",
+        "delta",
+        "v_min",
+        "mse",
+        "window",
+        "mse_whole_run",
+        "min_separation",
+        "collisions",
+        "wall_time",
+    ):
         assert key in summary
     assert set(summary["mse"]) == {"xy", "theta", "shape"}
     data = np.load(out / "trajectory.npz")
     t, n = data["t"].shape[0], summary["N"]
-    shapes = {"q": (t, n, 2), "pose": (t, n, 3), "a": (t, 5), "a_des": (t, 5), "a_est": (t, 5),
-              "a_dot_cmd": (t, 5), "u_tilde": (t, n, 2), "u_hat": (t, n, 2), "aerial": (t, 3)}
+    shapes = {
+        "q": (t, n, 2),
+        "pose": (t, n, 3),
+        "a": (t, 5),
+        "a_des": (t, 5),
+        "a_est": (t, 5),
+        "a_dot_cmd": (t, 5),
+        "u_tilde": (t, n, 2),
+        "u_hat": (t, n, 2),
+        "aerial": (t, 3),
+    }
     for key, shape in shapes.items():
         assert data[key].shape == shape, key
 
@@ -132,8 +158,9 @@ def test_reference_points_follow_the_axle_and_offset(sinusoid_run) -> None:
     res, _ = sinusoid_run
     pose, q = res.arrays["pose"], res.arrays["q"]
     off = res.robot.offset
-    np.testing.assert_allclose(pose[..., :2] + off * np.stack([np.cos(pose[..., 2]), np.sin(pose[..., 2])], -1), q,
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        pose[..., :2] + off * np.stack([np.cos(pose[..., 2]), np.sin(pose[..., 2])], -1), q, atol=1e-12
+    )
 
 
 def test_aerial_robot_flies_over_the_mean(sinusoid_run) -> None:

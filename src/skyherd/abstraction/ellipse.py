@@ -47,9 +47,7 @@ def to_covariance(a: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64
     return a[MU].copy(), (r * a[[S1, S2]]) @ r.T
 
 
-def from_covariance(
-    mu: ArrayLike, sigma: ArrayLike, theta_ref: float | None = None
-) -> NDArray[np.float64]:
+def from_covariance(mu: ArrayLike, sigma: ArrayLike, theta_ref: float | None = None) -> NDArray[np.float64]:
     """The abstract state of (mu, Sigma) (Eqs. 5-7), its theta the description nearest ``theta_ref``.
 
     Without a reference, theta is the major axis (s1 >= s2), in (-pi/2, pi/2].

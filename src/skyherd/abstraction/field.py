@@ -38,9 +38,7 @@ def field_matrix(a: ArrayLike, a_dot: ArrayLike) -> tuple[NDArray[np.float64], N
     s1, s2 = a[S1], a[S2]
     h1, h2, h3 = h_matrices(a[THETA])
     mat = (
-        a_dot[THETA] * (s1 - s2) / (s1 + s2) * h3
-        + a_dot[S1] / (4.0 * s1) * h1
-        + a_dot[S2] / (4.0 * s2) * h2
+        a_dot[THETA] * (s1 - s2) / (s1 + s2) * h3 + a_dot[S1] / (4.0 * s1) * h1 + a_dot[S2] / (4.0 * s2) * h2
     )
     return a_dot[MU].copy(), mat
 

@@ -52,9 +52,7 @@ def _check_statistics(q: NDArray[np.float64], mu: NDArray[np.float64], sigma: ND
     det = sigma[0, 0] * sigma[1, 1] - sigma[0, 1] ** 2
     scale = max(1.0, float(np.max(np.abs(mu))))
     if trace <= (1e-12 * scale) ** 2:
-        raise TeamStateError(
-            "all robots are at one point: the team's ellipse has no size (s1 = s2 = 0)"
-        )
+        raise TeamStateError("all robots are at one point: the team's ellipse has no size (s1 = s2 = 0)")
     # det = s1 s2 and trace = s1 + s2, so s2/s1 ~ det/trace^2 when s2 << s1.
     if det <= DEGENERATE_RATIO * trace**2:
         raise TeamStateError(

@@ -27,8 +27,9 @@ def admissible_min(n: int, rho: float) -> float:
     return n * rho**2 / (4 * PACKING_DENSITY)
 
 
-def admissible_command(a_des: NDArray[np.float64], a_dot_des: NDArray[np.float64], n: int,
-                       rho: float) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
+def admissible_command(
+    a_des: NDArray[np.float64], a_dot_des: NDArray[np.float64], n: int, rho: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
     """(a_des, a_dot_des, raised): the command itself, or raised to sqrt(s1 s2) = s_min.
 
     Raised, s1' = s_min sqrt(s1 / s2) and s2' = s_min sqrt(s2 / s1), so

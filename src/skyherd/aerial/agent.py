@@ -54,11 +54,13 @@ class AerialDecision:
 class AerialAgent:
     """Estimation, planning, the abstract controller and the flight law of one aerial robot."""
 
-    def __init__(self, scenario: "Scenario", robot: DiffDrive, estimator: Estimator | None = None) -> None:
+    def __init__(self, scenario: Scenario, robot: DiffDrive, estimator: Estimator | None = None) -> None:
         self.scenario = scenario
         self.trajectory = scenario.build_trajectory(robot)
         self.controller = AbstractController(scenario.controller.build(robot))
-        self.estimator: Estimator = estimator or make_estimator(scenario.estimator, scenario=scenario, robot=robot)
+        self.estimator: Estimator = estimator or make_estimator(
+            scenario.estimator, scenario=scenario, robot=robot
+        )
         self.altitude = make_altitude_policy(scenario)
         """Section IV-C's z_des(a) policy, or None for the aerial section's fixed z_des."""
         self.flight = AerialRobot(scenario.aerial.build())
@@ -73,18 +75,26 @@ class AerialAgent:
     def decide(self, t: float, q: Array, heading: Array | None = None) -> AerialDecision:
         """Observe the reference points q (and headings, for a camera's markers) at time t; return the broadcast."""
         yaw = self.scenario.perception.aerial_yaw(t)
-        est = self.estimator.estimate(Observation(t, q, self.flight.position, heading=heading, aerial_yaw=yaw))
+        est = self.estimator.estimate(
+            Observation(t, q, self.flight.position, heading=heading, aerial_yaw=yaw)
+        )
         a_des, a_dot_des = self.trajectory(t)
         a_des, a_dot_des = np.asarray(a_des, dtype=float), np.asarray(a_dot_des, dtype=float)
         if not np.all(np.isfinite(est.a)):  # nothing seen yet (a camera beside the team): hold the team still
             return AerialDecision(est, a_des, a_des, np.zeros(5), yaw)
         a_cmd, a_dot_cmd = a_des, a_dot_des
         if self.packing_radius is not None:
-            a_cmd, a_dot_cmd, raised = admissible_command(a_des, a_dot_des, int(est.n_seen), self.packing_radius)
+            a_cmd, a_dot_cmd, raised = admissible_command(
+                a_des, a_dot_des, int(est.n_seen), self.packing_radius
+            )
             if raised:
                 if self.shape_raised == 0:
-                    warnings.warn(f"t = {t:g} s: commanded shape below the packing bound for {est.n_seen} robots; "
-                                  "raised to the admissible minimum", ShapeRaisedWarning, stacklevel=2)
+                    warnings.warn(
+                        f"t = {t:g} s: commanded shape below the packing bound for {est.n_seen} robots; "
+                        "raised to the admissible minimum",
+                        ShapeRaisedWarning,
+                        stacklevel=2,
+                    )
                 self.shape_raised += 1
         a_b, a_dot = self.controller.command(est.a, a_cmd, a_dot_cmd)
         return AerialDecision(est, a_des, a_b, a_dot, yaw)
@@ -94,7 +104,8 @@ class AerialAgent:
         est = decision.estimate
         z_des = None
         if self.altitude is not None:
-            z_des = self.altitude.z_des(est.a, est.n_seen, getattr(self.estimator, "n_cut", 0),
-                                        self.flight.position, decision.yaw)
+            z_des = self.altitude.z_des(
+                est.a, est.n_seen, getattr(self.estimator, "n_cut", 0), self.flight.position, decision.yaw
+            )
         target = est.a[:2] if decision.has_estimate else self.flight.position[:2]
         return self.flight.step(target, dt, z_des=z_des)

@@ -57,7 +57,7 @@ class Broadcast:
         return _LAYOUT.pack(MAGIC, VERSION, 0, self.stamp, self.seq, *self.a, *self.a_dot)
 
     @classmethod
-    def from_bytes(cls, data: bytes) -> "Broadcast":
+    def from_bytes(cls, data: bytes) -> Broadcast:
         """Decode, rejecting anything that is not a version-1 broadcast with finite values."""
         if len(data) != SIZE:
             raise MessageError(f"a broadcast is {SIZE} bytes, got {len(data)}")

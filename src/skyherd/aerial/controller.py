@@ -67,8 +67,9 @@ def fastest_robot_speed(a: ArrayLike, a_dot: ArrayLike, extent_sigmas: float) ->
     return float(np.hypot(*mu_dot) + reach)
 
 
-def covariance_to_a_dot(a: NDArray[np.float64], mu_dot: NDArray[np.float64],
-                        sig_dot: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def covariance_to_a_dot(
+    a: NDArray[np.float64], mu_dot: NDArray[np.float64], sig_dot: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Write (mu_dot, Sigma_dot) as a_dot in the frame of ``a``; returns (a, a_dot).
 
     s1_dot and s2_dot are the diagonal of Sigma_dot in the ellipse's frame and theta_dot its off-diagonal

@@ -14,7 +14,9 @@ from skyherd.errors import ShapeCommandError
 def check_shape_command(a: NDArray[np.float64], what: str) -> None:
     """Reject a commanded abstract state that no team can take: non-finite, or s1, s2 not > 0."""
     if a.shape != (5,):
-        raise ShapeCommandError(f"{what}: an abstract state has 5 numbers (mu_x, mu_y, theta, s1, s2), got {a.size}")
+        raise ShapeCommandError(
+            f"{what}: an abstract state has 5 numbers (mu_x, mu_y, theta, s1, s2), got {a.size}"
+        )
     if not np.all(np.isfinite(a)):
         raise ShapeCommandError(f"{what}: abstract state {a.tolist()} is not finite")
     if a[3] <= 0 or a[4] <= 0:

@@ -16,26 +16,58 @@ from skyherd.sim.bench import DEFAULT_SIZES, PHYSICS_SIZES, run_bench
 
 
 @cli.command()
-@click.option("--sizes", default=None,
-              help=f"Team sizes, comma-separated (1e6 is accepted) [default: {','.join(map(str, DEFAULT_SIZES))}; "
-                   f"with --backend mujoco {','.join(map(str, PHYSICS_SIZES))}].")
+@click.option(
+    "--sizes",
+    default=None,
+    help=f"Team sizes, comma-separated (1e6 is accepted) [default: {','.join(map(str, DEFAULT_SIZES))}; "
+    f"with --backend mujoco {','.join(map(str, PHYSICS_SIZES))}].",
+)
 @click.option("--min-time", type=float, default=1.0, show_default=True, help="Seconds of timing per size.")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None)
-@click.option("--backend", type=click.Choice(["kinematic", "mujoco"]), default="kinematic", show_default=True,
-              help="World to time: ideal kinematics, or SCARAB rigid bodies in MuJoCo (real-time factor).")
-@click.option("--avoidance", is_flag=True, default=False,
-              help="Time the full step with collision avoidance (neighbour search included), dense packing, "
-                   "N = 1e3..1e6 (docs/avoidance.md).")
-@click.option("--spacing", type=click.FloatRange(min=0.0, min_open=True), default=None,
-              help="With --avoidance: the start grid's spacing, m [default: the crowd's 0.44, dense]; "
-                   "0.55 is a medium density where triads form.")
-@click.option("--jitter", type=click.FloatRange(min=0.0), default=None,
-              help="With --avoidance: the start grid's jitter, m [default: the crowd's 0.01].")
-@click.option("--camera", is_flag=True, default=False,
-              help="Instead, time the aerial camera's pipeline (render, detect, estimate) at 640 x 480 with 25 "
-                   "robots, and report its estimation error (needs skyherd[camera]).")
-def bench(sizes: str | None, min_time: float, json_path: Path | None, backend: str, camera: bool = False,
-          avoidance: bool = False, spacing: float | None = None, jitter: float | None = None) -> None:
+@click.option(
+    "--backend",
+    type=click.Choice(["kinematic", "mujoco"]),
+    default="kinematic",
+    show_default=True,
+    help="World to time: ideal kinematics, or SCARAB rigid bodies in MuJoCo (real-time factor).",
+)
+@click.option(
+    "--avoidance",
+    is_flag=True,
+    default=False,
+    help="Time the full step with collision avoidance (neighbour search included), dense packing, "
+    "N = 1e3..1e6 (docs/avoidance.md).",
+)
+@click.option(
+    "--spacing",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=None,
+    help="With --avoidance: the start grid's spacing, m [default: the crowd's 0.44, dense]; "
+    "0.55 is a medium density where triads form.",
+)
+@click.option(
+    "--jitter",
+    type=click.FloatRange(min=0.0),
+    default=None,
+    help="With --avoidance: the start grid's jitter, m [default: the crowd's 0.01].",
+)
+@click.option(
+    "--camera",
+    is_flag=True,
+    default=False,
+    help="Instead, time the aerial camera's pipeline (render, detect, estimate) at 640 x 480 with 25 "
+    "robots, and report its estimation error (needs skyherd[camera]).",
+)
+def bench(
+    sizes: str | None,
+    min_time: float,
+    json_path: Path | None,
+    backend: str,
+    camera: bool = False,
+    avoidance: bool = False,
+    spacing: float | None = None,
+    jitter: float | None = None,
+) -> None:
     """Time one full control step (abstraction, controller, broadcast, every robot's law, motor mapping,
     integration), in one process."""
     if camera:
@@ -56,13 +88,20 @@ def bench(sizes: str | None, min_time: float, json_path: Path | None, backend: s
         table.add_column(col, justify="right")
     for r in rows:
         step = r["step_s"]
-        table.add_row(f"{r['N']:,}", f"{step * 1e3:.3f} ms", f"{r['ns_per_robot_step'] / 1e3:.4f} us",
-                      f"{r['real_time_factor']:,.1f}", f"{r['peak_bytes'] / 2**20:.1f} MiB",
-                      f"{r['peak_bytes_per_robot']:.0f} B")
+        table.add_row(
+            f"{r['N']:,}",
+            f"{step * 1e3:.3f} ms",
+            f"{r['ns_per_robot_step'] / 1e3:.4f} us",
+            f"{r['real_time_factor']:,.1f}",
+            f"{r['peak_bytes'] / 2**20:.1f} MiB",
+            f"{r['peak_bytes_per_robot']:.0f} B",
+        )
     console.print(table)
     if backend == "mujoco":
-        console.print("real-time factor: simulated seconds per wall second (dt / step); MuJoCo's own memory "
-                      "is allocated in C and not counted above")
+        console.print(
+            "real-time factor: simulated seconds per wall second (dt / step); MuJoCo's own memory "
+            "is allocated in C and not counted above"
+        )
     big = [r for r in rows if r["N"] >= 10_000]
     if len(big) >= 2:
         n = np.array([r["N"] for r in big], dtype=float)
@@ -70,8 +109,13 @@ def bench(sizes: str | None, min_time: float, json_path: Path | None, backend: s
         slope, icpt = np.polyfit(n, m, 1)
         console.print(f"memory ~ {slope:.0f} B x N + {icpt / 2**20:.1f} MiB (least squares over N >= 1e4)")
     if json_path:
-        meta = {"python": platform.python_version(), "numpy": np.__version__, "machine": platform.machine(),
-                "processor": platform.processor(), "backend": backend}
+        meta = {
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "machine": platform.machine(),
+            "processor": platform.processor(),
+            "backend": backend,
+        }
         if backend == "mujoco":
             import mujoco
 
@@ -85,49 +129,105 @@ def _bench_camera(min_time: float, json_path: Path | None) -> None:
 
     with console.status("timing the camera pipeline"):
         r = bench_camera(min_time=max(min_time, 1.0))
-    table = Table(title=f"aerial camera: render + detect + estimate, {r['width']} x {r['height']}, "
-                        f"{r['robots']} robots, altitude {r['altitude']:.2f} m, one process")
-    for col in ("frames", "frames / s (median)", "mean", "best", "per frame", "RMS mu", "RMS theta", "RMS s1",
-                "RMS s2", "fewest seen"):
+    table = Table(
+        title=f"aerial camera: render + detect + estimate, {r['width']} x {r['height']}, "
+        f"{r['robots']} robots, altitude {r['altitude']:.2f} m, one process"
+    )
+    for col in (
+        "frames",
+        "frames / s (median)",
+        "mean",
+        "best",
+        "per frame",
+        "RMS mu",
+        "RMS theta",
+        "RMS s1",
+        "RMS s2",
+        "fewest seen",
+    ):
         table.add_column(col, justify="right")
     e = r["rms"]
-    table.add_row(str(r["frames"]), f"{r['fps']:.0f}", f"{r['fps_mean']:.0f}", f"{r['fps_best']:.0f}",
-                  f"{r['frame_ms']:.3f} ms", f"{e['mu'] * 1e3:.2f} mm",
-                  f"{e['theta']:.4f} rad", f"{e['s1']:.4f}", f"{e['s2']:.4f}", str(r["n_seen_min"]))
+    table.add_row(
+        str(r["frames"]),
+        f"{r['fps']:.0f}",
+        f"{r['fps_mean']:.0f}",
+        f"{r['fps_best']:.0f}",
+        f"{r['frame_ms']:.3f} ms",
+        f"{e['mu'] * 1e3:.2f} mm",
+        f"{e['theta']:.4f} rad",
+        f"{e['s1']:.4f}",
+        f"{e['s2']:.4f}",
+        str(r["n_seen_min"]),
+    )
     console.print(table)
-    console.print("errors: single frames (no filter) against phi of the true reference points, with sensor "
-                  "noise and the aerial robot's own pose error")
+    console.print(
+        "errors: single frames (no filter) against phi of the true reference points, with sensor "
+        "noise and the aerial robot's own pose error"
+    )
     if json_path:
         import cv2
 
-        meta = {"python": platform.python_version(), "numpy": np.__version__, "opencv": cv2.__version__,
-                "machine": platform.machine(), "processor": platform.processor()}
+        meta = {
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "opencv": cv2.__version__,
+            "machine": platform.machine(),
+            "processor": platform.processor(),
+        }
         json_path.write_text(json.dumps({"meta": meta, "camera": r}, indent=2) + "\n")
         console.print(f"wrote {json_path}")
 
 
-def _bench_avoidance(sizes: str | None, min_time: float, json_path: Path | None, spacing: float | None = None,
-                     jitter: float | None = None) -> None:
+def _bench_avoidance(
+    sizes: str | None,
+    min_time: float,
+    json_path: Path | None,
+    spacing: float | None = None,
+    jitter: float | None = None,
+) -> None:
     from skyherd.sim.bench import AVOIDANCE_SIZES, run_bench_avoidance
 
     ns = team_sizes(sizes) if sizes else AVOIDANCE_SIZES
     with progress_bar("bench --avoidance", len(ns)) as advance:
         rows = run_bench_avoidance(ns, min_time=min_time, progress=advance, spacing=spacing, jitter=jitter)
     packing = "dense packing" if spacing is None else f"grid {rows[0]['spacing']:g} m"
-    table = Table(title=f"full step with collision avoidance (mean, rebuilds included), {packing} "
-                        f"(jitter {rows[0]['jitter']:g} m), one process")
-    for col in ("N", "steps", "step", "per robot-step (wall)", "per robot-step (CPU)", "rebuilds",
-                "in danger", "acted", "triads / step"):
+    table = Table(
+        title=f"full step with collision avoidance (mean, rebuilds included), {packing} "
+        f"(jitter {rows[0]['jitter']:g} m), one process"
+    )
+    for col in (
+        "N",
+        "steps",
+        "step",
+        "per robot-step (wall)",
+        "per robot-step (CPU)",
+        "rebuilds",
+        "in danger",
+        "acted",
+        "triads / step",
+    ):
         table.add_column(col, justify="right")
     for r in rows:
-        table.add_row(f"{r['N']:,}", str(r["steps"]), f"{r['step_s'] * 1e3:.2f} ms",
-                      f"{r['ns_per_robot_step'] / 1e3:.4f} us", f"{r['cpu_ns_per_robot_step'] / 1e3:.4f} us",
-                      str(r["rebuilds"]), f"{100 * r['in_danger_fraction']:.1f}%", f"{100 * r['acted_fraction']:.2f}%",
-                      f"{r['triads_per_step']:,.0f}")
+        table.add_row(
+            f"{r['N']:,}",
+            str(r["steps"]),
+            f"{r['step_s'] * 1e3:.2f} ms",
+            f"{r['ns_per_robot_step'] / 1e3:.4f} us",
+            f"{r['cpu_ns_per_robot_step'] / 1e3:.4f} us",
+            str(r["rebuilds"]),
+            f"{100 * r['in_danger_fraction']:.1f}%",
+            f"{100 * r['acted_fraction']:.2f}%",
+            f"{r['triads_per_step']:,.0f}",
+        )
     console.print(table)
     console.print("wall time is what a loaded machine gives; CPU time is this process's own (process_time)")
     if json_path:
-        meta = {"python": platform.python_version(), "numpy": np.__version__, "machine": platform.machine(),
-                "processor": platform.processor(), "avoidance": True}
+        meta = {
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "machine": platform.machine(),
+            "processor": platform.processor(),
+            "avoidance": True,
+        }
         json_path.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
         console.print(f"wrote {json_path}")

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Callable, Iterator
 
 from rich.console import Console
-from rich.table import Table
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -16,6 +15,7 @@ from rich.progress import (
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
+from rich.table import Table
 
 console = Console(width=None if sys.stdout.isatty() else 140)
 """Tables and results go to stdout; when it is not a terminal, tables are laid out 140 columns wide."""
@@ -25,8 +25,13 @@ console = Console(width=None if sys.stdout.isatty() else 140)
 def progress_bar(description: str, total: int) -> Iterator[Callable[[int], None]]:
     """A progress bar (on stderr, hidden when not a terminal) and a function that advances it."""
     with Progress(
-        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-        TimeElapsedColumn(), TimeRemainingColumn(), console=Console(stderr=True), transient=False,
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+        transient=False,
     ) as bar:
         task = bar.add_task(description, total=total)
         yield lambda k=1: bar.advance(task, k)

@@ -3,8 +3,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import click
 
@@ -31,9 +32,17 @@ def resolve_scenario(
 
     if rate is not None and not rate > 0:
         raise ScenarioError(f"--rate must be positive, got {rate:g}")
-    return with_options(load_any_scenario(spec), f"{spec} with command-line options", seed=seed, robots=robots,
-                        duration=duration, controller=controller, law=law, v_min=v_min,
-                        dt=None if rate is None else 1.0 / rate)
+    return with_options(
+        load_any_scenario(spec),
+        f"{spec} with command-line options",
+        seed=seed,
+        robots=robots,
+        duration=duration,
+        controller=controller,
+        law=law,
+        v_min=v_min,
+        dt=None if rate is None else 1.0 / rate,
+    )
 
 
 def _scenario_options(f: Callable[..., Any]) -> Callable[..., Any]:
@@ -121,8 +130,16 @@ def _scenario_and_clock(scenario: str, kw: dict[str, Any]) -> tuple[Any, Any]:
     """The scenario with the shared options applied, and the clock; pops what it reads from ``kw``."""
     from skyherd.runtime.common import ClockConfig
 
-    sc = resolve_scenario(scenario, kw.pop("seed"), kw.pop("robots"), kw.pop("duration"), kw.pop("controller"),
-                          kw.pop("law"), kw.pop("v_min"), kw.pop("rate"))
+    sc = resolve_scenario(
+        scenario,
+        kw.pop("seed"),
+        kw.pop("robots"),
+        kw.pop("duration"),
+        kw.pop("controller"),
+        kw.pop("law"),
+        kw.pop("v_min"),
+        kw.pop("rate"),
+    )
     return sc, ClockConfig(kw.pop("clock"), kw.pop("deadline"))
 
 
@@ -351,8 +368,12 @@ def launch(
         console.print("[yellow]interrupted: every process stopped[/]")
         raise SystemExit(130)
     s, rt = result.summary, result.summary["runtime"]
-    console.print(mse_table(s, f"{sc.name}: {sc.robots} robot processes + aerial + world, {sc.duration:g} s, "
-                                  f"clock {clock.kind}"))
+    console.print(
+        mse_table(
+            s,
+            f"{sc.name}: {sc.robots} robot processes + aerial + world, {sc.duration:g} s, clock {clock.kind}",
+        )
+    )
     console.print(
         f"min separation {s['min_separation']:.3f} m (2 epsilon = {2 * s['epsilon']:.2f} m), "
         f"collisions {s['collisions']}, wall {s['wall_time']:.1f} s"

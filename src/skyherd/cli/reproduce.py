@@ -19,15 +19,35 @@ def reproduce() -> None:
 
 
 @reproduce.command("table1")
-@click.option("--trials", type=click.IntRange(min=1), default=10, show_default=True,
-              help="Seeded random starts per row (the paper averaged ten).")
+@click.option(
+    "--trials",
+    type=click.IntRange(min=1),
+    default=10,
+    show_default=True,
+    help="Seeded random starts per row (the paper averaged ten).",
+)
 @click.option("--robots", type=click.IntRange(min=3), default=25, show_default=True)
-@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Also write the results as JSON.")
-@click.option("--backend", type=click.Choice(["kinematic", "mujoco"]), default="kinematic", show_default=True,
-              help="World of the runs; with mujoco the kinematic results are computed too and printed beside.")
-@click.option("--estimator", type=click.Choice(["truth", "tracker", "camera"]), default="truth", show_default=True,
-              help="How the aerial robot estimates the abstract state (the paper's simulations: the truth).")
+@click.option(
+    "--json",
+    "json_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also write the results as JSON.",
+)
+@click.option(
+    "--backend",
+    type=click.Choice(["kinematic", "mujoco"]),
+    default="kinematic",
+    show_default=True,
+    help="World of the runs; with mujoco the kinematic results are computed too and printed beside.",
+)
+@click.option(
+    "--estimator",
+    type=click.Choice(["truth", "tracker", "camera"]),
+    default="truth",
+    show_default=True,
+    help="How the aerial robot estimates the abstract state (the paper's simulations: the truth).",
+)
 def table1(trials: int, robots: int, json_path: Path | None, backend: str, estimator: str = "truth") -> None:
     """Table I: MSE of the abstract state, constant and time-varying a_des, with and without v_min."""
     if estimator != "truth" and backend != "kinematic":
@@ -42,18 +62,34 @@ def table1(trials: int, robots: int, json_path: Path | None, backend: str, estim
         rows = [Row(r.label, r.scenario.with_overrides(estimator=estimator)) for r in rows]
     with progress_bar("Table I", trials * len(rows)) as advance:
         results = run_rows(rows, trials, advance)
-    table = Table(title=f"Table I: average MSE over {trials} trials, {robots} robots (paper's figure in brackets)")
-    for col in ("a_des, v_min", "XY MSE (m^2)", "theta MSE (rad^2)", "s1, s2 MSE", "collisions",
-                "min sep / 2eps", "matches"):
+    table = Table(
+        title=f"Table I: average MSE over {trials} trials, {robots} robots (paper's figure in brackets)"
+    )
+    for col in (
+        "a_des, v_min",
+        "XY MSE (m^2)",
+        "theta MSE (rad^2)",
+        "s1, s2 MSE",
+        "collisions",
+        "min sep / 2eps",
+        "matches",
+    ):
         table.add_column(col)
     for r in results:
         cells = [f"{fmt(r['mse'][k])} [{r['paper'][k]:.4f}]" for k in ("xy", "theta", "shape")]
         ok = matches_paper(r) and r["collisions"] == 0
-        table.add_row(r["row"], *cells, str(r["collisions"]), f"{r['min_separation'] / (2 * r['epsilon']):.2f}",
-                      "[green]yes[/]" if ok else "[red]no[/]")
+        table.add_row(
+            r["row"],
+            *cells,
+            str(r["collisions"]),
+            f"{r['min_separation'] / (2 * r['epsilon']):.2f}",
+            "[green]yes[/]" if ok else "[red]no[/]",
+        )
     console.print(table)
-    console.print("MSE over the steady-state windows: each way-point, or the trajectory, after its first "
-                  f"{rows[0].scenario.metrics.settle:g} s.")
+    console.print(
+        "MSE over the steady-state windows: each way-point, or the trajectory, after its first "
+        f"{rows[0].scenario.metrics.settle:g} s."
+    )
     if json_path:
         json_path.write_text(json.dumps({"table": "I", "trials": trials, "rows": results}, indent=2) + "\n")
         console.print(f"wrote {json_path}")
@@ -66,10 +102,21 @@ def _table1_compared(trials: int, robots: int, json_path: Path | None, backend: 
         rows = table1_rows(robots, name)
         with progress_bar(f"Table I, {name}", trials * len(rows)) as advance:
             results[name] = run_rows(rows, trials, advance)
-    table = Table(title=f"Table I: average MSE over {trials} trials, {robots} robots, kinematic and {backend} "
-                        "worlds (paper's figure in brackets)")
-    for col in ("a_des, v_min", "world", "XY MSE (m^2)", "theta MSE (rad^2)", "s1, s2 MSE", "collisions",
-                "robot contacts", "min sep / 2eps", "matches"):
+    table = Table(
+        title=f"Table I: average MSE over {trials} trials, {robots} robots, kinematic and {backend} "
+        "worlds (paper's figure in brackets)"
+    )
+    for col in (
+        "a_des, v_min",
+        "world",
+        "XY MSE (m^2)",
+        "theta MSE (rad^2)",
+        "s1, s2 MSE",
+        "collisions",
+        "robot contacts",
+        "min sep / 2eps",
+        "matches",
+    ):
         table.add_column(col)
     for i, kin in enumerate(results["kinematic"]):
         for name in ("kinematic", backend):
@@ -77,28 +124,56 @@ def _table1_compared(trials: int, robots: int, json_path: Path | None, backend: 
             cells = [f"{fmt(r['mse'][k])} [{r['paper'][k]:.4f}]" for k in ("xy", "theta", "shape")]
             contacts = r.get("contacts")
             ok = matches_paper(r) and r["collisions"] == 0 and not contacts
-            table.add_row(r["row"] if name == "kinematic" else "", name, *cells, str(r["collisions"]),
-                          "-" if contacts is None else str(contacts),
-                          f"{r['min_separation'] / (2 * r['epsilon']):.2f}", "[green]yes[/]" if ok else "[red]no[/]")
+            table.add_row(
+                r["row"] if name == "kinematic" else "",
+                name,
+                *cells,
+                str(r["collisions"]),
+                "-" if contacts is None else str(contacts),
+                f"{r['min_separation'] / (2 * r['epsilon']):.2f}",
+                "[green]yes[/]" if ok else "[red]no[/]",
+            )
         table.add_section()
     console.print(table)
-    console.print("MSE over the steady-state windows: each way-point, or the trajectory, after its first "
-                  f"{table1_rows(robots)[0].scenario.metrics.settle:g} s. Robot contacts: (control period, robot "
-                  "pair) touching in the physics.")
+    console.print(
+        "MSE over the steady-state windows: each way-point, or the trajectory, after its first "
+        f"{table1_rows(robots)[0].scenario.metrics.settle:g} s. Robot contacts: (control period, robot "
+        "pair) touching in the physics."
+    )
     if json_path:
-        doc = {"table": "I", "trials": trials, "backend": backend, "rows": results[backend],
-               "kinematic": results["kinematic"]}
+        doc = {
+            "table": "I",
+            "trials": trials,
+            "backend": backend,
+            "rows": results[backend],
+            "kinematic": results["kinematic"],
+        }
         json_path.write_text(json.dumps(doc, indent=2) + "\n")
         console.print(f"wrote {json_path}")
 
 
 @reproduce.command("table2")
-@click.option("--trials", type=click.IntRange(min=1), default=20, show_default=True,
-              help="Seeded trials (the paper averaged twenty).")
-@click.option("--estimator", type=click.Choice(["camera", "tracker", "truth"]), default="camera",
-              show_default=True, help="How the aerial robot estimates the abstract state.")
-@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Also write the results as JSON.")
+@click.option(
+    "--trials",
+    type=click.IntRange(min=1),
+    default=20,
+    show_default=True,
+    help="Seeded trials (the paper averaged twenty).",
+)
+@click.option(
+    "--estimator",
+    type=click.Choice(["camera", "tracker", "truth"]),
+    default="camera",
+    show_default=True,
+    help="How the aerial robot estimates the abstract state.",
+)
+@click.option(
+    "--json",
+    "json_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also write the results as JSON.",
+)
 def table2(trials: int, estimator: str, json_path: Path | None) -> None:
     """Table II: the hardware experiment (4 robots, two way-points, v_min 0.03, aerial robot at 1.5 m),
     with the abstract state estimated from the aerial robot's camera."""
@@ -106,8 +181,10 @@ def table2(trials: int, estimator: str, json_path: Path | None) -> None:
 
     with progress_bar("Table II", trials) as advance:
         r = run_table2(trials, estimator, advance)
-    table = Table(title=f"Table II: average MSE over {trials} trials, {r['robots']} robots, aerial robot at "
-                        f"{r['aerial_z']:g} m, estimator {estimator} (paper's figure in brackets)")
+    table = Table(
+        title=f"Table II: average MSE over {trials} trials, {r['robots']} robots, aerial robot at "
+        f"{r['aerial_z']:g} m, estimator {estimator} (paper's figure in brackets)"
+    )
     for col in ("a_des, v_min", "XY MSE (m^2)", "theta MSE (rad^2)", "s1, s2 MSE", "collisions", "matches"):
         table.add_column(col)
     cells = [f"{fmt(r['mse'][k])} [{r['paper'][k]:.3f}]" for k in ("xy", "theta", "shape")]
@@ -115,10 +192,12 @@ def table2(trials: int, estimator: str, json_path: Path | None) -> None:
     table.add_row(r["row"], *cells, str(r["collisions"]), "[green]yes[/]" if ok else "[red]no[/]")
     console.print(table)
     e = r["estimation_rms"]
-    console.print(f"MSE of the true abstract state against a_des over each way-point after its first "
-                  f"{table2_settle():g} s. The estimate's own RMS error against phi(q): mu {fmt(e['mu'])} m, "
-                  f"theta {fmt(e['theta'])} rad, s1 {fmt(e['s1'])}, s2 {fmt(e['s2'])}; fewest robots seen "
-                  f"{r['n_seen_min']} of {r['robots']}.")
+    console.print(
+        f"MSE of the true abstract state against a_des over each way-point after its first "
+        f"{table2_settle():g} s. The estimate's own RMS error against phi(q): mu {fmt(e['mu'])} m, "
+        f"theta {fmt(e['theta'])} rad, s1 {fmt(e['s1'])}, s2 {fmt(e['s2'])}; fewest robots seen "
+        f"{r['n_seen_min']} of {r['robots']}."
+    )
     if json_path:
         json_path.write_text(json.dumps({"table": "II", "trials": trials, "rows": [r]}, indent=2) + "\n")
         console.print(f"wrote {json_path}")

@@ -7,30 +7,64 @@ from pathlib import Path
 import click
 
 from skyherd.cli import cli
-from skyherd.cli.common import mse_table, console, fmt, progress_bar
+from skyherd.cli.common import console, fmt, mse_table, progress_bar
 from skyherd.sim.output import write_run
 from skyherd.sim.scenario import Scenario, builtin_names, load_scenario, parse_scenario
 from skyherd.sim.simulator import Simulation
 
 
-def scenario_from_options(spec: str, seed: int | None, robots: int | None, duration: float | None,
-                          controller: str | None = None, law: str | None = None,
-                          v_min: float | None = None, backend: str | None = None,
-                          estimator: str | None = None, dt: float | None = None) -> Scenario:
+def scenario_from_options(
+    spec: str,
+    seed: int | None,
+    robots: int | None,
+    duration: float | None,
+    controller: str | None = None,
+    law: str | None = None,
+    v_min: float | None = None,
+    backend: str | None = None,
+    estimator: str | None = None,
+    dt: float | None = None,
+) -> Scenario:
     """SCENARIO (a built-in name, or a file) with the command line's overrides, validated again."""
-    return with_options(load_scenario(spec), f"{spec} with command-line options", seed=seed, robots=robots,
-                        duration=duration, controller=controller, law=law, v_min=v_min, backend=backend,
-                        estimator=estimator, dt=dt)
+    return with_options(
+        load_scenario(spec),
+        f"{spec} with command-line options",
+        seed=seed,
+        robots=robots,
+        duration=duration,
+        controller=controller,
+        law=law,
+        v_min=v_min,
+        backend=backend,
+        estimator=estimator,
+        dt=dt,
+    )
 
 
-def with_options(sc: Scenario, source: str, *, seed: int | None = None, robots: int | None = None,
-                 duration: float | None = None, controller: str | None = None, law: str | None = None,
-                 v_min: float | None = None, backend: str | None = None, estimator: str | None = None,
-                 dt: float | None = None) -> Scenario:
+def with_options(
+    sc: Scenario,
+    source: str,
+    *,
+    seed: int | None = None,
+    robots: int | None = None,
+    duration: float | None = None,
+    controller: str | None = None,
+    law: str | None = None,
+    v_min: float | None = None,
+    backend: str | None = None,
+    estimator: str | None = None,
+    dt: float | None = None,
+) -> Scenario:
     """A copy of ``sc`` with the options that are not None applied (``controller`` is controller.form)."""
     data = sc.model_dump()
-    top = {"seed": seed, "robots": robots, "duration": duration, "backend": backend, "estimator": estimator,
-           "dt": dt}
+    top = {
+        "seed": seed,
+        "robots": robots,
+        "duration": duration,
+        "backend": backend,
+        "estimator": estimator,
+        "dt": dt,
+    }
     data.update({k: v for k, v in top.items() if v is not None})
     if controller is not None:
         data["controller"]["form"] = controller
@@ -43,37 +77,90 @@ def with_options(sc: Scenario, source: str, *, seed: int | None = None, robots: 
 
 @cli.command()
 @click.argument("scenario")
-@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Folder for the artifacts [default: runs/<scenario name>].")
+@click.option(
+    "--out",
+    "out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Folder for the artifacts [default: runs/<scenario name>].",
+)
 @click.option("--seed", type=int, default=None, help="Random seed of the start (overrides the scenario).")
 @click.option("--robots", type=int, default=None, help="Number of ground robots (overrides the scenario).")
 @click.option("--duration", type=float, default=None, help="Length of the run in seconds.")
-@click.option("--record-every", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Record every K-th step (for long or large runs).")
-@click.option("--controller", type=click.Choice(["abstract", "covariance"]), default=None,
-              help="Form of the aerial robot's abstract controller.")
-@click.option("--law", type=click.Choice(["lyapunov", "eq11"]), default=None,
-              help="How each ground robot evaluates the minimum-norm field.")
+@click.option(
+    "--record-every",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Record every K-th step (for long or large runs).",
+)
+@click.option(
+    "--controller",
+    type=click.Choice(["abstract", "covariance"]),
+    default=None,
+    help="Form of the aerial robot's abstract controller.",
+)
+@click.option(
+    "--law",
+    type=click.Choice(["lyapunov", "eq11"]),
+    default=None,
+    help="How each ground robot evaluates the minimum-norm field.",
+)
 @click.option("--v-min", type=float, default=None, help="Stepper minimum wheel speed, m/s.")
-@click.option("--backend", type=click.Choice(["kinematic", "mujoco"]), default=None,
-              help="World that simulates the robots: ideal kinematics, or SCARAB rigid bodies in MuJoCo "
-                   "(overrides the scenario; needs skyherd[physics]).")
-@click.option("--estimator", type=click.Choice(["truth", "tracker", "camera"]), default=None,
-              help="How the aerial robot estimates the abstract state: the truth, the overhead tracker, or its "
-                   "own camera (overrides the scenario; the camera needs skyherd[camera]).")
-@click.option("--render-camera", is_flag=True, default=False,
-              help="With --backend mujoco and --estimator camera: draw the camera's frames with MuJoCo's "
-                   "offscreen renderer (EGL or OSMesa) instead of synthetically.")
-@click.option("--no-avoidance", "no_avoidance", is_flag=True, default=False,
-              help="Turn collision avoidance off (it is on by default; docs/avoidance.md).")
-@click.option("--avoidance-method", type=click.Choice(["triads", "repulsion"]), default=None,
-              help="Null-space triads (default), or the plain pairwise repulsion baseline.")
+@click.option(
+    "--backend",
+    type=click.Choice(["kinematic", "mujoco"]),
+    default=None,
+    help="World that simulates the robots: ideal kinematics, or SCARAB rigid bodies in MuJoCo "
+    "(overrides the scenario; needs skyherd[physics]).",
+)
+@click.option(
+    "--estimator",
+    type=click.Choice(["truth", "tracker", "camera"]),
+    default=None,
+    help="How the aerial robot estimates the abstract state: the truth, the overhead tracker, or its "
+    "own camera (overrides the scenario; the camera needs skyherd[camera]).",
+)
+@click.option(
+    "--render-camera",
+    is_flag=True,
+    default=False,
+    help="With --backend mujoco and --estimator camera: draw the camera's frames with MuJoCo's "
+    "offscreen renderer (EGL or OSMesa) instead of synthetically.",
+)
+@click.option(
+    "--no-avoidance",
+    "no_avoidance",
+    is_flag=True,
+    default=False,
+    help="Turn collision avoidance off (it is on by default; docs/avoidance.md).",
+)
+@click.option(
+    "--avoidance-method",
+    type=click.Choice(["triads", "repulsion"]),
+    default=None,
+    help="Null-space triads (default), or the plain pairwise repulsion baseline.",
+)
 @click.option("--figures/--no-figures", default=True, show_default=True, help="Write the PNG figures.")
 @click.option("--animation/--no-animation", default=True, show_default=True, help="Write animation.gif.")
-def run(scenario: str, out: Path | None, seed: int | None, robots: int | None, duration: float | None,
-        record_every: int, controller: str | None, law: str | None, v_min: float | None,
-        backend: str | None, figures: bool, animation: bool, estimator: str | None = None,
-        render_camera: bool = False, no_avoidance: bool = False, avoidance_method: str | None = None) -> None:
+def run(
+    scenario: str,
+    out: Path | None,
+    seed: int | None,
+    robots: int | None,
+    duration: float | None,
+    record_every: int,
+    controller: str | None,
+    law: str | None,
+    v_min: float | None,
+    backend: str | None,
+    figures: bool,
+    animation: bool,
+    estimator: str | None = None,
+    render_camera: bool = False,
+    no_avoidance: bool = False,
+    avoidance_method: str | None = None,
+) -> None:
     """Run SCENARIO (a built-in name or a TOML file) and write trajectory.npz, summary.json and figures.
 
     Built-in scenarios: sinusoid (25 robots, the paper's time-varying trajectory) and waypoints (4 robots,
@@ -108,8 +195,10 @@ def run(scenario: str, out: Path | None, seed: int | None, robots: int | None, d
         f"collisions {s['collisions']}, broadcast {s['broadcast_bytes']} bytes, wall {s['wall_time']:.1f} s"
     )
     if s.get("contacts") is not None:
-        console.print(f"physics ({s['backend']}): robot-robot contacts {s['contacts']} "
-                      f"({s['contact_pairs']} distinct pairs), real-time factor {sc.duration / s['wall_time']:.1f}")
+        console.print(
+            f"physics ({s['backend']}): robot-robot contacts {s['contacts']} "
+            f"({s['contact_pairs']} distinct pairs), real-time factor {sc.duration / s['wall_time']:.1f}"
+        )
     est = s.get("estimation")
     if est and sc.estimator != "truth":
         rms = est["rms"]
@@ -122,15 +211,19 @@ def run(scenario: str, out: Path | None, seed: int | None, robots: int | None, d
     av = s.get("avoidance")
     if av is not None:
         if av["enabled"]:
-            console.print(f"avoidance {av['method']}: acted in {100 * av['acted_fraction']:.2f}% of robot-steps, "
-                          f"{av['triads_per_step']:.2f} triads per step, max |d phi u_hat| "
-                          f"{av['null_residual_max']:.1e} ({av['null_residual_rel_max']:.1e} of |u_hat|)")
+            console.print(
+                f"avoidance {av['method']}: acted in {100 * av['acted_fraction']:.2f}% of robot-steps, "
+                f"{av['triads_per_step']:.2f} triads per step, max |d phi u_hat| "
+                f"{av['null_residual_max']:.1e} ({av['null_residual_rel_max']:.1e} of |u_hat|)"
+            )
         else:
             console.print("avoidance off")
     if s.get("shape_raised_steps"):
-        console.print(f"[yellow]warning: the commanded shape was below the packing bound in "
-                      f"{s['shape_raised_steps']} steps and was raised to the admissible minimum "
-                      f"sqrt(s1 s2) = {s['admissible_min']:.4g} m^2[/]")
+        console.print(
+            f"[yellow]warning: the commanded shape was below the packing bound in "
+            f"{s['shape_raised_steps']} steps and was raised to the admissible minimum "
+            f"sqrt(s1 s2) = {s['admissible_min']:.4g} m^2[/]"
+        )
     console.print(f"wrote {len(paths)} files to {out}/: " + ", ".join(p.name for p in paths))
 
 

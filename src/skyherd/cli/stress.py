@@ -15,30 +15,73 @@ from skyherd.sim.stress import MODES, aggregate, mse_ratio, run_stress
 
 
 @cli.command()
-@click.option("--trials", type=click.IntRange(min=1), default=100, show_default=True,
-              help="Seeded trials per scenario and team size.")
-@click.option("--robots", "robots", default="25,100,1000", show_default=True,
-              help="Team sizes, comma-separated.")
-@click.option("--scenarios", "scenarios", default="crowd,sinusoid", show_default=True,
-              help="Scenarios, comma-separated (built-in names or TOML files).")
-@click.option("--modes", "modes", default=",".join(MODES), show_default=True,
-              help="triads (avoidance), none (--no-avoidance), repulsion (baseline not in the null space).")
+@click.option(
+    "--trials",
+    type=click.IntRange(min=1),
+    default=100,
+    show_default=True,
+    help="Seeded trials per scenario and team size.",
+)
+@click.option(
+    "--robots", "robots", default="25,100,1000", show_default=True, help="Team sizes, comma-separated."
+)
+@click.option(
+    "--scenarios",
+    "scenarios",
+    default="crowd,sinusoid",
+    show_default=True,
+    help="Scenarios, comma-separated (built-in names or TOML files).",
+)
+@click.option(
+    "--modes",
+    "modes",
+    default=",".join(MODES),
+    show_default=True,
+    help="triads (avoidance), none (--no-avoidance), repulsion (baseline not in the null space).",
+)
 @click.option("--duration", type=float, default=None, help="Seconds per run (overrides the scenarios).")
-@click.option("--min-shape", type=float, default=2.0, show_default=True,
-              help="Scale a sinusoid's shape up to this many times the admissible minimum of the team's N "
-                   "(0: keep it as written, and the packing bound raises it to the minimum).")
+@click.option(
+    "--min-shape",
+    type=float,
+    default=2.0,
+    show_default=True,
+    help="Scale a sinusoid's shape up to this many times the admissible minimum of the team's N "
+    "(0: keep it as written, and the packing bound raises it to the minimum).",
+)
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None)
-@click.option("--backend", type=click.Choice(["kinematic", "mujoco"]), default=None,
-              help="World of the runs (overrides the scenarios): ideal kinematics, or SCARAB rigid bodies in "
-                   "MuJoCo, which also counts the bodies' contacts.")
-@click.option("--checkpoint", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Append each finished trial to this JSON-lines file and skip the trials already in it, "
-                   "so an interrupted run resumes [default: FILE.trials.jsonl beside --json].")
-@click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Worker processes; the trials are seeded, so the results do not depend on it.")
-def stress(trials: int, robots: str, scenarios: str, modes: str, duration: float | None,
-           json_path: Path | None, backend: str | None = None, min_shape: float = 2.0, jobs: int = 1,
-           checkpoint: Path | None = None) -> None:
+@click.option(
+    "--backend",
+    type=click.Choice(["kinematic", "mujoco"]),
+    default=None,
+    help="World of the runs (overrides the scenarios): ideal kinematics, or SCARAB rigid bodies in "
+    "MuJoCo, which also counts the bodies' contacts.",
+)
+@click.option(
+    "--checkpoint",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Append each finished trial to this JSON-lines file and skip the trials already in it, "
+    "so an interrupted run resumes [default: FILE.trials.jsonl beside --json].",
+)
+@click.option(
+    "--jobs",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Worker processes; the trials are seeded, so the results do not depend on it.",
+)
+def stress(
+    trials: int,
+    robots: str,
+    scenarios: str,
+    modes: str,
+    duration: float | None,
+    json_path: Path | None,
+    backend: str | None = None,
+    min_shape: float = 2.0,
+    jobs: int = 1,
+    checkpoint: Path | None = None,
+) -> None:
     """Seeded trials with avoidance, without it, and with plain repulsion: collisions, the smallest
     separation (units of 2 epsilon), the abstract-state MSE, max |d phi u_hat| and how often avoidance acted."""
     sizes = team_sizes(robots)
@@ -55,24 +98,65 @@ def stress(trials: int, robots: str, scenarios: str, modes: str, duration: float
         console.print(f"finished trials are kept in {checkpoint} (rerun the same command to resume)")
     total = len(names) * len(sizes) * trials * len(mode_list)
     with progress_bar("stress", total) as advance:
-        results = run_stress(names, sizes, trials, mode_list, duration, advance, backend=backend,
-                             min_shape=min_shape or None, jobs=jobs,
-                             checkpoint=checkpoint)
+        results = run_stress(
+            names,
+            sizes,
+            trials,
+            mode_list,
+            duration,
+            advance,
+            backend=backend,
+            min_shape=min_shape or None,
+            jobs=jobs,
+            checkpoint=checkpoint,
+        )
     rows = aggregate(results)
     table = Table(title=f"stress: {trials} trial(s) per row, seeds 0..{trials - 1}")
-    for col in ("scenario", "N", "shape x", "mode", "collisions", "trials w/ coll.", "min sep / 2eps", "xy MSE",
-                "theta MSE", "shape MSE", "max |dphi u^|", "acted", "shape raised", "wall"):
+    for col in (
+        "scenario",
+        "N",
+        "shape x",
+        "mode",
+        "collisions",
+        "trials w/ coll.",
+        "min sep / 2eps",
+        "xy MSE",
+        "theta MSE",
+        "shape MSE",
+        "max |dphi u^|",
+        "acted",
+        "shape raised",
+        "wall",
+    ):
         table.add_column(col, justify="right")
     for r in rows:
         coll = f"[green]{r['collisions']}[/]" if r["collisions"] == 0 else f"[red]{r['collisions']}[/]"
-        table.add_row(r["scenario"], str(r["N"]), f"{r['shape_scale']:.2f}", r["mode"], coll, str(r["trials_with_collisions"]),
-                      f"{r['min_separation_2eps']:.3f}", fmt(r["mse"]["xy"]), fmt(r["mse"]["theta"]),
-                      fmt(r["mse"]["shape"]), f"{r['null_residual_max']:.1e}",
-                      f"{100 * r['acted_fraction']:.2f}%", str(r["shape_raised_steps"]), f"{r['wall_time']:.0f} s")
+        table.add_row(
+            r["scenario"],
+            str(r["N"]),
+            f"{r['shape_scale']:.2f}",
+            r["mode"],
+            coll,
+            str(r["trials_with_collisions"]),
+            f"{r['min_separation_2eps']:.3f}",
+            fmt(r["mse"]["xy"]),
+            fmt(r["mse"]["theta"]),
+            fmt(r["mse"]["shape"]),
+            f"{r['null_residual_max']:.1e}",
+            f"{100 * r['acted_fraction']:.2f}%",
+            str(r["shape_raised_steps"]),
+            f"{r['wall_time']:.0f} s",
+        )
     console.print(table)
     if any(r.get("contacts") is not None for r in rows):
-        console.print("robot-robot contacts in the physics ((control period, pair) touching): " + ", ".join(
-            f"{r['scenario']}/{r['N']}/{r['mode']} {r['contacts']}" for r in rows if r.get("contacts") is not None))
+        console.print(
+            "robot-robot contacts in the physics ((control period, pair) touching): "
+            + ", ".join(
+                f"{r['scenario']}/{r['N']}/{r['mode']} {r['contacts']}"
+                for r in rows
+                if r.get("contacts") is not None
+            )
+        )
     ratios = {}
     for name in names:
         for n in sizes:
@@ -80,14 +164,20 @@ def stress(trials: int, robots: str, scenarios: str, modes: str, duration: float
             if ratio is not None:
                 ratios[f"{name}/{n}"] = ratio
                 within = all(v <= 1.10 for v in ratio.values())
-                console.print(f"{name}, N = {n}: MSE with avoidance / without: xy {ratio['xy']:.3f}, "
-                              f"theta {ratio['theta']:.3f}, shape {ratio['shape']:.3f} "
-                              + ("[green](within 10%)[/]" if within else "[yellow](not within 10%)[/]"))
-    console.print("collisions: robot-steps with a neighbour closer than 2 epsilon; |dphi u^|: "
-                  "|(mu_dot, Sigma_dot)| of u_hat alone; shape x: the sinusoid's shape scale (--min-shape); "
-                  "shape raised: steps in which the commanded shape was "
-                  "below the packing bound and was raised")
+                console.print(
+                    f"{name}, N = {n}: MSE with avoidance / without: xy {ratio['xy']:.3f}, "
+                    f"theta {ratio['theta']:.3f}, shape {ratio['shape']:.3f} "
+                    + ("[green](within 10%)[/]" if within else "[yellow](not within 10%)[/]")
+                )
+    console.print(
+        "collisions: robot-steps with a neighbour closer than 2 epsilon; |dphi u^|: "
+        "|(mu_dot, Sigma_dot)| of u_hat alone; shape x: the sinusoid's shape scale (--min-shape); "
+        "shape raised: steps in which the commanded shape was "
+        "below the packing bound and was raised"
+    )
     if json_path:
-        json_path.write_text(json.dumps({"trials": trials, "rows": rows, "mse_ratio": ratios,
-                                         "runs": results}, indent=2) + "\n")
+        json_path.write_text(
+            json.dumps({"trials": trials, "rows": rows, "mse_ratio": ratios, "runs": results}, indent=2)
+            + "\n"
+        )
         console.print(f"wrote {json_path}")

@@ -80,8 +80,9 @@ class AvoidanceConfig:
         if self.lookahead is not None and not self.lookahead >= 0:
             raise ScenarioError(f"avoidance.lookahead must be non-negative, got {self.lookahead!r}")
         if not self.third_clearance >= 0:
-            raise ScenarioError(f"avoidance.third_clearance must be non-negative, got {self.third_clearance!r}"
-                                )
+            raise ScenarioError(
+                f"avoidance.third_clearance must be non-negative, got {self.third_clearance!r}"
+            )
         for name in ("epsilon", "alpha", "speed_cap"):
             if not getattr(self, name) > 0:
                 raise ScenarioError(f"avoidance.{name} must be positive, got {getattr(self, name)!r}")
@@ -195,8 +196,9 @@ def _lexmin_at(n: int, idx: NDArray[np.int64], src: NDArray[np.int64], keys: lis
     return out
 
 
-def avoidance_from_pairs(q: ArrayLike, pairs: ArrayLike, config: AvoidanceConfig,
-                         exact: bool = False) -> AvoidanceResult:
+def avoidance_from_pairs(
+    q: ArrayLike, pairs: ArrayLike, config: AvoidanceConfig, exact: bool = False
+) -> AvoidanceResult:
     """The rule of the module docstring, for all robots q (N, 2) given the near pairs (E, 2).
 
     ``pairs`` may hold extra pairs (they are filtered by the exact distance test, unless ``exact`` says
@@ -313,8 +315,9 @@ def avoidance_from_pairs(q: ArrayLike, pairs: ArrayLike, config: AvoidanceConfig
     return AvoidanceResult(u_hat, danger, np.column_stack([ai, aj, ak]), lam)
 
 
-def _free_within(fx: Array, fy: Array, mx: Array, my: Array, rho: float
-                 ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+def _free_within(
+    fx: Array, fy: Array, mx: Array, my: Array, rho: float
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Every (midpoint, free robot) with |free - midpoint|^2 < rho^2, as two index arrays.
 
     The free robots are sorted by (strip of width rho in x, y); a midpoint's candidates are the free robots
@@ -349,8 +352,16 @@ def _free_within(fx: Array, fy: Array, mx: Array, my: Array, rho: float
     return a_of[inside], k_of[inside]
 
 
-def _repulsion(n: int, i: NDArray[np.int64], j: NDArray[np.int64], dx: Array, dy: Array, d2: Array,
-               danger: NDArray[np.bool_], config: AvoidanceConfig) -> AvoidanceResult:
+def _repulsion(
+    n: int,
+    i: NDArray[np.int64],
+    j: NDArray[np.int64],
+    dx: Array,
+    dy: Array,
+    d2: Array,
+    danger: NDArray[np.bool_],
+    config: AvoidanceConfig,
+) -> AvoidanceResult:
     """Baseline: u^_i = sum_j lambda(|q_ij|) (q_i - q_j), lambda of Eq. 19, capped at ``speed_cap``.
 
     It separates every pair in danger but is not in the null space of d phi (it inflates the ellipse)."""

@@ -51,7 +51,7 @@ class StopFlag:
         self.event = threading.Event()
         self.signal: int | None = None
 
-    def install(self) -> "StopFlag":
+    def install(self) -> StopFlag:
         def handler(signum: int, _frame: Any) -> None:
             self.signal = signum
             self.event.set()

@@ -16,9 +16,10 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -288,7 +289,7 @@ class Launcher:
 
     def run(self, progress: Callable[[int], None] | None = None) -> dict[str, Any]:
         """Run to the end; returns what the world recorded, read back, and the launcher's own log."""
-        self.status_q: "queue.Queue[dict[str, Any]]" = queue.Queue()
+        self.status_q: queue.Queue[dict[str, Any]] = queue.Queue()
         wall0 = time.perf_counter()
         shown = 0
         last_go: float | None = None
@@ -386,8 +387,10 @@ def build_result(launcher: Launcher, info: dict[str, Any]) -> tuple[RunResult, d
     sc, opt = launcher.sc, launcher.opt
     path = launcher.dir / "world.npz"
     if not path.exists():
-        raise TransportError(f"the world process ended without a record ({path} is missing); its log is "
-                             f"{launcher.dir / 'logs' / 'world.log'}")
+        raise TransportError(
+            f"the world process ended without a record ({path} is missing); its log is "
+            f"{launcher.dir / 'logs' / 'world.log'}"
+        )
     rec = np.load(path)
     arrays = {k.removeprefix("traj_"): rec[k] for k in rec.files if k.startswith("traj_")}
     net = {k.removeprefix("net_"): rec[k] for k in rec.files if k.startswith("net_")}
@@ -470,7 +473,7 @@ def build_result(launcher: Launcher, info: dict[str, Any]) -> tuple[RunResult, d
         "N": sc.robots,
         "seed": sc.seed,
         "dt": sc.dt,
-        "steps": int(len(t)),
+        "steps": len(t),
         "duration": sc.duration,
         "epsilon": robot.epsilon,
         "delta": sc.delta,
@@ -575,4 +578,4 @@ def sigterm_as_interrupt() -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
-__all__ = ["LaunchOptions", "Launcher", "launch", "build_result", "plot_transport", "JUNK"]
+__all__ = ["JUNK", "LaunchOptions", "Launcher", "build_result", "launch", "plot_transport"]

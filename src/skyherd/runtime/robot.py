@@ -15,23 +15,23 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from skyherd.aerial.broadcast import Broadcast
 from skyherd.ground.avoidance import in_danger, robot_avoidance
 from skyherd.ground.controller import ground_command
-from skyherd.ground.robot import DiffDrive
 from skyherd.ground.motor import wheels_to_unicycle
-from skyherd.runtime.common import ClockConfig, StopFlag, write_stats, parse_stop, run_node
+from skyherd.ground.robot import DiffDrive
+from skyherd.runtime.common import ClockConfig, StopFlag, parse_stop, run_node, write_stats
 from skyherd.sim.scenario import Scenario
 from skyherd.transport import cdr
 from skyherd.transport.messages import EXTRAPOLATED, LEAVING, ON_BROADCAST, STOPPED, Pose, Wheels
 from skyherd.transport.zenoh_bus import Counters, Inbox, Keys, ZenohConfig, close_quietly, open_session
-
 
 Avoidance = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, bool]]
 

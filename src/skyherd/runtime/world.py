@@ -32,7 +32,7 @@ from scipy.spatial import cKDTree
 
 from skyherd.aerial.broadcast import Broadcast
 from skyherd.aerial.estimator import Observation, TruthEstimator
-from skyherd.runtime.common import ClockConfig, StopFlag, write_stats, run_node
+from skyherd.runtime.common import ClockConfig, StopFlag, run_node, write_stats
 from skyherd.sim import metrics
 from skyherd.sim.scenario import Scenario
 from skyherd.sim.simulator import initial_poses
@@ -389,7 +389,9 @@ class WorldNode:
         deadline = time.monotonic() + self.opt.startup
         ready = False
         while not ready and not self.stop and time.monotonic() < deadline:  # polled, so a stop ends the wait
-            ready = self.live.wait_for(lambda alive: want <= alive, min(0.1, max(deadline - time.monotonic(), 0.0)))
+            ready = self.live.wait_for(
+                lambda alive: want <= alive, min(0.1, max(deadline - time.monotonic(), 0.0))
+            )
         if not ready and not self.stop:
             missing = sorted(want - self.live.snapshot())
             raise TransportError(

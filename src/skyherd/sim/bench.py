@@ -27,7 +27,9 @@ PHYSICS_SIZES = (4, 25, 100)
 """Team sizes timed by default on the mujoco backend."""
 
 
-def bench_step(n: int, min_time: float = 1.0, min_steps: int = 5, backend: str = "kinematic") -> dict[str, Any]:
+def bench_step(
+    n: int, min_time: float = 1.0, min_steps: int = 5, backend: str = "kinematic"
+) -> dict[str, Any]:
     """Median wall time of ``Simulation.step(record=False)`` for n robots on the sinusoid scenario."""
     sc = load_scenario("sinusoid").with_overrides(robots=n, duration=1e6, backend=backend)
     data = sc.model_dump()
@@ -64,8 +66,12 @@ def bench_step(n: int, min_time: float = 1.0, min_steps: int = 5, backend: str =
     }
 
 
-def run_bench(sizes: tuple[int, ...] = DEFAULT_SIZES, min_time: float = 1.0,
-              progress: Any = None, backend: str = "kinematic") -> list[dict[str, Any]]:
+def run_bench(
+    sizes: tuple[int, ...] = DEFAULT_SIZES,
+    min_time: float = 1.0,
+    progress: Any = None,
+    backend: str = "kinematic",
+) -> list[dict[str, Any]]:
     out = []
     for n in sizes:
         out.append(bench_step(n, min_time=min_time, backend=backend))
@@ -74,8 +80,14 @@ def run_bench(sizes: tuple[int, ...] = DEFAULT_SIZES, min_time: float = 1.0,
     return out
 
 
-def bench_camera(robots: int = 25, width: int = 640, height: int = 480, min_time: float = 2.0,
-                 min_frames: int = 50, seed: int = 0) -> dict[str, Any]:
+def bench_camera(
+    robots: int = 25,
+    width: int = 640,
+    height: int = 480,
+    min_time: float = 2.0,
+    min_frames: int = 50,
+    seed: int = 0,
+) -> dict[str, Any]:
     """Frames per second of the camera's whole pipeline (render the markers, add sensor noise, detect,
     back-project, the abstract state in the aerial robot's frame and in the world's), and its error.
 
@@ -115,7 +127,9 @@ def bench_camera(robots: int = 25, width: int = 640, height: int = 480, min_time
     t_total = 0.0
     while frames < min_frames or t_total < min_time:
         q = q + rng.normal(0.0, 0.002, q.shape)
-        obs = Observation(frames * sc.dt, q, aerial, heading=heading, aerial_yaw=float(rng.uniform(-np.pi, np.pi)))
+        obs = Observation(
+            frames * sc.dt, q, aerial, heading=heading, aerial_yaw=float(rng.uniform(-np.pi, np.pi))
+        )
         t0 = time.perf_counter()
         e = est.estimate(obs)
         times.append(time.perf_counter() - t0)
@@ -135,10 +149,12 @@ def bench_camera(robots: int = 25, width: int = 640, height: int = 480, min_time
         "fps_mean": frames / t_total,
         "fps_best": 1.0 / float(np.min(times)),
         "frame_ms": float(np.median(times)) * 1e3,
-        "rms": {"mu": float(np.sqrt(np.mean(err[:, 0] ** 2 + err[:, 1] ** 2))),
-                "theta": float(np.sqrt(np.mean(err[:, 2] ** 2))),
-                "s1": float(np.sqrt(np.mean(err[:, 3] ** 2))),
-                "s2": float(np.sqrt(np.mean(err[:, 4] ** 2)))},
+        "rms": {
+            "mu": float(np.sqrt(np.mean(err[:, 0] ** 2 + err[:, 1] ** 2))),
+            "theta": float(np.sqrt(np.mean(err[:, 2] ** 2))),
+            "s1": float(np.sqrt(np.mean(err[:, 3] ** 2))),
+            "s2": float(np.sqrt(np.mean(err[:, 4] ** 2))),
+        },
         "n_seen_min": int(min(seen)),
     }
 
@@ -146,8 +162,13 @@ def bench_camera(robots: int = 25, width: int = 640, height: int = 480, min_time
 AVOIDANCE_SIZES = (1_000, 10_000, 100_000, 1_000_000)
 
 
-def bench_avoidance(n: int, min_time: float = 1.0, min_steps: int = 24, spacing: float | None = None,
-                    jitter: float | None = None) -> dict[str, Any]:
+def bench_avoidance(
+    n: int,
+    min_time: float = 1.0,
+    min_steps: int = 24,
+    spacing: float | None = None,
+    jitter: float | None = None,
+) -> dict[str, Any]:
     """Mean wall and CPU time of a full step with collision avoidance, dense packing (``crowd``: robots
     2.2 epsilon apart, every neighbour in danger), for n robots. ``spacing`` and ``jitter`` (m) change
     the crowd's start grid: a sparser one has free robots, so triads form and act.
@@ -194,9 +215,13 @@ def bench_avoidance(n: int, min_time: float = 1.0, min_steps: int = 24, spacing:
     }
 
 
-def run_bench_avoidance(sizes: tuple[int, ...] = AVOIDANCE_SIZES, min_time: float = 1.0,
-                        progress: Any = None, spacing: float | None = None,
-                        jitter: float | None = None) -> list[dict[str, Any]]:
+def run_bench_avoidance(
+    sizes: tuple[int, ...] = AVOIDANCE_SIZES,
+    min_time: float = 1.0,
+    progress: Any = None,
+    spacing: float | None = None,
+    jitter: float | None = None,
+) -> list[dict[str, Any]]:
     out = []
     for n in sizes:
         out.append(bench_avoidance(n, min_time=min_time, spacing=spacing, jitter=jitter))

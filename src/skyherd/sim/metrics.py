@@ -22,16 +22,16 @@ from skyherd.abstraction.ellipse import abstract_error
 def squared_errors(a: NDArray[np.float64], a_des: NDArray[np.float64]) -> NDArray[np.float64]:
     """(T, 3): per-step squared errors (xy, theta, shape)."""
     err = abstract_error(np.atleast_2d(a), np.atleast_2d(a_des))
-    return np.column_stack([
-        err[:, 0] ** 2 + err[:, 1] ** 2,
-        err[:, 2] ** 2,
-        0.5 * (err[:, 3] ** 2 + err[:, 4] ** 2),
-    ])
+    return np.column_stack(
+        [
+            err[:, 0] ** 2 + err[:, 1] ** 2,
+            err[:, 2] ** 2,
+            0.5 * (err[:, 3] ** 2 + err[:, 4] ** 2),
+        ]
+    )
 
 
-def windows_after_settling(
-    segments: list[tuple[float, float]], settle: float
-) -> list[tuple[float, float]]:
+def windows_after_settling(segments: list[tuple[float, float]], settle: float) -> list[tuple[float, float]]:
     """Each segment of a_des without its first ``settle`` seconds (the transient after a new command)."""
     return [(t0 + settle, t1) for t0, t1 in segments if t0 + settle < t1]
 

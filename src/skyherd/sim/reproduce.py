@@ -12,8 +12,9 @@ Trial k uses seed k: a new jittered start and new headings. ``backend`` picks th
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -65,23 +66,28 @@ def run_rows(
             if progress is not None:
                 progress(1)
         mse = {k: float(np.mean([s["mse"][k] for s in summaries])) for k in ("xy", "theta", "shape")}
-        results.append({
-            "row": row.label,
-            "scenario": row.scenario.name,
-            "robots": row.scenario.robots,
-            "v_min": row.scenario.robot.v_min,
-            "trials": trials,
-            "mse": mse,
-            "mse_worst_trial": {k: float(np.max([s["mse"][k] for s in summaries])) for k in mse},
-            "paper": PAPER_TABLE1.get(row.label),
-            "collisions": int(sum(s["collisions"] for s in summaries)),
-            "backend": row.scenario.backend,
-            "contacts": (None if any(s.get("contacts") is None for s in summaries)
-                         else int(sum(s["contacts"] for s in summaries))),
-            "min_separation": float(min(s["min_separation"] for s in summaries)),
-            "epsilon": summaries[0]["epsilon"],
-            "window": summaries[0]["windows"],
-        })
+        results.append(
+            {
+                "row": row.label,
+                "scenario": row.scenario.name,
+                "robots": row.scenario.robots,
+                "v_min": row.scenario.robot.v_min,
+                "trials": trials,
+                "mse": mse,
+                "mse_worst_trial": {k: float(np.max([s["mse"][k] for s in summaries])) for k in mse},
+                "paper": PAPER_TABLE1.get(row.label),
+                "collisions": int(sum(s["collisions"] for s in summaries)),
+                "backend": row.scenario.backend,
+                "contacts": (
+                    None
+                    if any(s.get("contacts") is None for s in summaries)
+                    else int(sum(s["contacts"] for s in summaries))
+                ),
+                "min_separation": float(min(s["min_separation"] for s in summaries)),
+                "epsilon": summaries[0]["epsilon"],
+                "window": summaries[0]["windows"],
+            }
+        )
     return results
 
 
@@ -112,8 +118,9 @@ def table2_scenario(estimator: str = "camera") -> Scenario:
     return parse_scenario(data, "table2 waypoints")
 
 
-def run_table2(trials: int = 20, estimator: str = "camera",
-               progress: Callable[[int], None] | None = None) -> dict[str, Any]:
+def run_table2(
+    trials: int = 20, estimator: str = "camera", progress: Callable[[int], None] | None = None
+) -> dict[str, Any]:
     """Table II's row averaged over ``trials`` seeded trials (seed k: a new jittered start, new headings,
     new sensor noise), with the estimator's own accuracy beside it."""
     base = table2_scenario(estimator)

@@ -9,7 +9,7 @@ import math
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Literal, Union
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -44,7 +44,7 @@ class StartConfig(_Strict):
     poses: list[tuple[float, float, float]] | None = None
 
     @model_validator(mode="after")
-    def _poses(self) -> "StartConfig":
+    def _poses(self) -> StartConfig:
         if self.kind == "poses":
             if not self.poses:
                 raise ValueError("kind = 'poses' needs a list `poses` of [x, y, heading] rows")
@@ -64,7 +64,7 @@ class RobotConfig(_Strict):
     v_min: NonNegative = 0.0
 
     @model_validator(mode="after")
-    def _vmin_below_top(self) -> "RobotConfig":
+    def _vmin_below_top(self) -> RobotConfig:
         if self.v_min >= self.wheel_speed_max:
             raise ValueError(f"v_min ({self.v_min}) must be below wheel_speed_max ({self.wheel_speed_max})")
         return self
@@ -87,8 +87,12 @@ class ControllerSection(_Strict):
     def build(self, robot: DiffDrive) -> ControllerConfig:
         limit = robot.reference_speed_max if self.speed_limit == "auto" else self.speed_limit
         return ControllerConfig(
-            k_mu=self.k_mu, k_theta=self.k_theta, k_s=self.k_s, form=self.form,
-            speed_limit=limit, extent_sigmas=self.extent_sigmas,
+            k_mu=self.k_mu,
+            k_theta=self.k_theta,
+            k_s=self.k_s,
+            form=self.form,
+            speed_limit=limit,
+            extent_sigmas=self.extent_sigmas,
         )
 
 
@@ -107,7 +111,7 @@ class SinusoidSection(_Strict):
     x0: float = 0.0
 
     @model_validator(mode="after")
-    def _shape(self) -> "SinusoidSection":
+    def _shape(self) -> SinusoidSection:
         _check_shape((self.s1, self.s2), "the shape variances s1, s2")
         return self
 
@@ -242,7 +246,9 @@ class Scenario(_Strict):
     start: StartConfig = StartConfig()
     robot: RobotConfig = RobotConfig()
     controller: ControllerSection = ControllerSection()
-    trajectory: Annotated[Union[SinusoidSection, WaypointsSection, KeyframesSection], Field(discriminator="kind")]
+    trajectory: Annotated[
+        SinusoidSection | WaypointsSection | KeyframesSection, Field(discriminator="kind")
+    ]
     avoidance: AvoidanceSection = AvoidanceSection()
     aerial: AerialSection = AerialSection()
     metrics: MetricsSection = MetricsSection()
@@ -251,12 +257,14 @@ class Scenario(_Strict):
     physics: PhysicsSection = PhysicsSection()
 
     @model_validator(mode="after")
-    def _physical_body(self) -> "Scenario":
+    def _physical_body(self) -> Scenario:
         """With the mujoco backend, the SCARAB body must be buildable and dt a whole number of timesteps."""
         if self.physics.render_camera and (self.backend != "mujoco" or self.estimator != "camera"):
-            raise ValueError("physics.render_camera renders the camera estimator's frames in MuJoCo: it needs "
-                             f"backend = \"mujoco\" and estimator = \"camera\" (got {self.backend!r}, "
-                             f"{self.estimator!r})")
+            raise ValueError(
+                "physics.render_camera renders the camera estimator's frames in MuJoCo: it needs "
+                f'backend = "mujoco" and estimator = "camera" (got {self.backend!r}, '
+                f"{self.estimator!r})"
+            )
         if self.backend != "mujoco":
             return self
         try:
@@ -265,8 +273,10 @@ class Scenario(_Strict):
             raise ValueError(str(err)) from None
         k = self.dt / self.physics.timestep
         if abs(k - round(k)) > 1e-6 * max(k, 1.0) or round(k) < 1:
-            raise ValueError(f"physics.timestep ({self.physics.timestep} s) must divide dt ({self.dt} s) "
-                             "into a whole number of physics steps")
+            raise ValueError(
+                f"physics.timestep ({self.physics.timestep} s) must divide dt ({self.dt} s) "
+                "into a whole number of physics steps"
+            )
         return self
 
     @field_validator("robots")
@@ -279,7 +289,7 @@ class Scenario(_Strict):
         return n
 
     @model_validator(mode="after")
-    def _avoidance_reach(self) -> "Scenario":
+    def _avoidance_reach(self) -> Scenario:
         """The avoidance section must give the rule the sensing radius it needs (docs/avoidance.md)."""
         try:
             self.avoidance_config()
@@ -288,7 +298,7 @@ class Scenario(_Strict):
         return self
 
     @model_validator(mode="after")
-    def _steps(self) -> "Scenario":
+    def _steps(self) -> Scenario:
         if self.dt > self.duration:
             raise ValueError(f"dt ({self.dt}) is longer than the run ({self.duration})")
         if self.start.kind == "poses" and len(self.start.poses or []) != self.robots:
@@ -297,15 +307,23 @@ class Scenario(_Strict):
             )
         return self
 
-    def avoidance_config(self, robot: DiffDrive | None = None) -> "AvoidanceConfig":
+    def avoidance_config(self, robot: DiffDrive | None = None) -> AvoidanceConfig:
         """The avoidance rule's parameters for this scenario's robot and delta."""
         from skyherd.ground.avoidance import AvoidanceConfig
 
         av = self.avoidance
         eps = (robot or self.robot.build()).epsilon
-        return AvoidanceConfig(epsilon=eps, delta=self.delta, alpha=av.alpha, third_radius=av.third_radius,
-                               sensing_radius=av.sensing_radius, speed_cap=av.speed_cap, method=av.method,
-                               third_clearance=av.third_clearance, lookahead=av.lookahead)
+        return AvoidanceConfig(
+            epsilon=eps,
+            delta=self.delta,
+            alpha=av.alpha,
+            third_radius=av.third_radius,
+            sensing_radius=av.sensing_radius,
+            speed_cap=av.speed_cap,
+            method=av.method,
+            third_clearance=av.third_clearance,
+            lookahead=av.lookahead,
+        )
 
     def packing_radius(self, robot: DiffDrive | None = None) -> float:
         """rho = epsilon + delta / 2 of the shape admissibility bound."""
@@ -326,7 +344,7 @@ class Scenario(_Strict):
     def steps(self) -> int:
         return int(round(self.duration / self.dt))
 
-    def with_overrides(self, **changes: Any) -> "Scenario":
+    def with_overrides(self, **changes: Any) -> Scenario:
         """A copy with top-level fields replaced (None values ignored), validated again."""
         data = self.model_dump()
         for key, value in changes.items():
@@ -336,14 +354,23 @@ class Scenario(_Strict):
 
 
 def builtin_names() -> tuple[str, ...]:
-    return tuple(sorted(p.stem for p in resources.files("skyherd").joinpath("scenarios").iterdir()
-                        if p.name.endswith(".toml")))
+    return tuple(
+        sorted(
+            p.stem
+            for p in resources.files("skyherd").joinpath("scenarios").iterdir()
+            if p.name.endswith(".toml")
+        )
+    )
 
 
 def _format_errors(err: ValidationError, source: str) -> str:
     lines = []
     for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"] if not (isinstance(p, str) and p in ("sinusoid", "waypoints", "keyframes")))
+        loc = ".".join(
+            str(p)
+            for p in e["loc"]
+            if not (isinstance(p, str) and p in ("sinusoid", "waypoints", "keyframes"))
+        )
         msg = e["msg"].removeprefix("Value error, ")
         got = e.get("input")
         shown = "" if isinstance(got, dict) or e["type"] == "missing" else f" (got {got!r})"

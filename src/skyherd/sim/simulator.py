@@ -9,20 +9,21 @@ robot flies towards the team's mean.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from skyherd.aerial.admissible import admissible_min
+from skyherd.aerial.agent import AerialAgent, ShapeRaisedWarning  # noqa: F401
 from skyherd.aerial.broadcast import Broadcast
 from skyherd.aerial.controller import AbstractController
 from skyherd.aerial.estimator import Estimate, Estimator, Observation, TruthEstimator
-from skyherd.aerial.agent import AerialAgent, ShapeRaisedWarning  # noqa: F401
 from skyherd.aerial.flight import AerialRobot
 from skyherd.aerial.perception.accuracy import estimation_summary
 from skyherd.aerial.trajectory import Trajectory
-from skyherd.aerial.admissible import admissible_min
 from skyherd.ground.avoidance import AvoidanceResult, avoidance_from_pairs, null_space_residual
 from skyherd.ground.controller import ground_command
 from skyherd.ground.robot import DiffDrive
@@ -69,7 +70,20 @@ class RunResult:
 BLOCK = 16384
 """Robots per block in a step: large enough to amortise numpy's call overhead, small enough for cache."""
 
-ARRAYS = ("t", "q", "pose", "a", "a_des", "a_est", "a_dot_cmd", "u_tilde", "u_hat", "aerial", "wheels", "n_seen")
+ARRAYS = (
+    "t",
+    "q",
+    "pose",
+    "a",
+    "a_des",
+    "a_est",
+    "a_dot_cmd",
+    "u_tilde",
+    "u_hat",
+    "aerial",
+    "wheels",
+    "n_seen",
+)
 
 
 class Simulation:
@@ -132,9 +146,17 @@ class Simulation:
         out = None
         if record:
             out = {
-                "t": self.t, "q": q.copy(), "pose": self.world.poses(), "a": self._true_a(q, est, same),
-                "a_des": a_des, "a_est": msg.a, "a_dot_cmd": msg.a_dot, "aerial": self.aerial.position.copy(),
-                "n_seen": est.n_seen, "u_tilde": np.empty((self.world.n, 2)), "u_hat": np.zeros((self.world.n, 2)),
+                "t": self.t,
+                "q": q.copy(),
+                "pose": self.world.poses(),
+                "a": self._true_a(q, est, same),
+                "a_des": a_des,
+                "a_est": msg.a,
+                "a_dot_cmd": msg.a_dot,
+                "aerial": self.aerial.position.copy(),
+                "n_seen": est.n_seen,
+                "u_tilde": np.empty((self.world.n, 2)),
+                "u_hat": np.zeros((self.world.n, 2)),
                 "wheels": np.empty((self.world.n, 2)),
             }
         u_hat = hold = None
@@ -159,8 +181,13 @@ class Simulation:
             return est.a.copy()
         return self.truth.estimate(Observation(self.t, q, self.aerial.position)).a
 
-    def _drive(self, msg: Broadcast, rec: dict[str, Any] | None, u_hat: Array | None = None,
-               hold: NDArray[np.bool_] | None = None) -> None:
+    def _drive(
+        self,
+        msg: Broadcast,
+        rec: dict[str, Any] | None,
+        u_hat: Array | None = None,
+        hold: NDArray[np.bool_] | None = None,
+    ) -> None:
         """Every ground robot's law and the world's step, block by block.
 
         A robot's command depends only on its own state, the broadcast and (with avoidance) its u_hat and
@@ -170,9 +197,15 @@ class Simulation:
         world, n = self.world, self.world.n
         for start in range(0, n, BLOCK):
             rows = slice(start, min(start + BLOCK, n))
-            cmd = ground_command(world.q[rows], world.heading[rows], msg, self.robot, self.law,
-                                 None if u_hat is None else u_hat[rows],
-                                 hold=None if hold is None else hold[rows])
+            cmd = ground_command(
+                world.q[rows],
+                world.heading[rows],
+                msg,
+                self.robot,
+                self.law,
+                None if u_hat is None else u_hat[rows],
+                hold=None if hold is None else hold[rows],
+            )
             if rec is not None:
                 rec["u_tilde"][rows] = cmd.u_tilde
                 rec["u_hat"][rows] = cmd.u_hat

@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import json
 import warnings
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -25,8 +26,15 @@ MODES = ("triads", "none", "repulsion")
 """Avoidance by the null-space triads, no avoidance, and the plain repulsion baseline."""
 
 
-def trial_scenario(scenario: str, n: int, seed: int, mode: str, duration: float | None = None,
-                   backend: str | None = None, min_shape: float | None = 2.0) -> tuple[Scenario, float]:
+def trial_scenario(
+    scenario: str,
+    n: int,
+    seed: int,
+    mode: str,
+    duration: float | None = None,
+    backend: str | None = None,
+    min_shape: float | None = 2.0,
+) -> tuple[Scenario, float]:
     """The scenario of one stress trial and the sinusoid's shape scale (``stress_trial``)."""
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -52,8 +60,15 @@ def trial_scenario(scenario: str, n: int, seed: int, mode: str, duration: float 
     return parse_scenario(data, f"{scenario} stress trial"), scale
 
 
-def stress_trial(scenario: str, n: int, seed: int, mode: str, duration: float | None = None,
-                 backend: str | None = None, min_shape: float | None = 2.0) -> dict[str, Any]:
+def stress_trial(
+    scenario: str,
+    n: int,
+    seed: int,
+    mode: str,
+    duration: float | None = None,
+    backend: str | None = None,
+    min_shape: float | None = 2.0,
+) -> dict[str, Any]:
     """One seeded run of ``scenario`` with n robots in one of ``MODES`` (on ``backend``, if given, else the
     scenario's world).
 
@@ -69,7 +84,11 @@ def stress_trial(scenario: str, n: int, seed: int, mode: str, duration: float | 
         warnings.simplefilter("ignore", ShapeRaisedWarning)
         s = sim.run().summary
     return {
-        "scenario": scenario, "N": n, "seed": seed, "mode": mode, "shape_scale": scale,
+        "scenario": scenario,
+        "N": n,
+        "seed": seed,
+        "mode": mode,
+        "shape_scale": scale,
         "collisions": s["collisions"],
         "min_separation_2eps": s["min_separation"] / (2 * s["epsilon"]),
         "mse": s["mse"],
@@ -90,21 +109,29 @@ def aggregate(trials: list[dict[str, Any]]) -> list[dict[str, Any]]:
         groups.setdefault((t["scenario"], t["N"], t["mode"]), []).append(t)
     rows = []
     for (scenario, n, mode), ts in groups.items():
-        rows.append({
-            "scenario": scenario, "N": n, "mode": mode, "trials": len(ts),
-            "collisions": int(sum(t["collisions"] for t in ts)),
-            "trials_with_collisions": int(sum(t["collisions"] > 0 for t in ts)),
-            "min_separation_2eps": float(min(t["min_separation_2eps"] for t in ts)),
-            "mse": {k: float(np.mean([t["mse"][k] for t in ts])) for k in ("xy", "theta", "shape")},
-            "null_residual_max": float(max(t["null_residual_max"] for t in ts)),
-            "null_residual_rel_max": float(max(t["null_residual_rel_max"] for t in ts)),
-            "acted_fraction": float(np.mean([t["acted_fraction"] for t in ts])),
-            "shape_raised_steps": int(sum(t["shape_raised_steps"] for t in ts)),
-            "wall_time": float(sum(t["wall_time"] for t in ts)),
-            "shape_scale": float(ts[0].get("shape_scale", 1.0)),
-            "contacts": (None if any(t.get("contacts") is None for t in ts)
-                         else int(sum(t["contacts"] for t in ts))),
-        })
+        rows.append(
+            {
+                "scenario": scenario,
+                "N": n,
+                "mode": mode,
+                "trials": len(ts),
+                "collisions": int(sum(t["collisions"] for t in ts)),
+                "trials_with_collisions": int(sum(t["collisions"] > 0 for t in ts)),
+                "min_separation_2eps": float(min(t["min_separation_2eps"] for t in ts)),
+                "mse": {k: float(np.mean([t["mse"][k] for t in ts])) for k in ("xy", "theta", "shape")},
+                "null_residual_max": float(max(t["null_residual_max"] for t in ts)),
+                "null_residual_rel_max": float(max(t["null_residual_rel_max"] for t in ts)),
+                "acted_fraction": float(np.mean([t["acted_fraction"] for t in ts])),
+                "shape_raised_steps": int(sum(t["shape_raised_steps"] for t in ts)),
+                "wall_time": float(sum(t["wall_time"] for t in ts)),
+                "shape_scale": float(ts[0].get("shape_scale", 1.0)),
+                "contacts": (
+                    None
+                    if any(t.get("contacts") is None for t in ts)
+                    else int(sum(t["contacts"] for t in ts))
+                ),
+            }
+        )
     return rows
 
 
@@ -139,10 +166,18 @@ def _load_checkpoint(path: Path) -> dict[str, dict[str, Any]]:
     return done
 
 
-def run_stress(scenarios: tuple[str, ...], sizes: tuple[int, ...], trials: int, modes: tuple[str, ...] = MODES,
-               duration: float | None = None, progress: Callable[[int], None] | None = None,
-               backend: str | None = None, min_shape: float | None = 2.0, jobs: int = 1,
-               checkpoint: Path | None = None) -> list[dict[str, Any]]:
+def run_stress(
+    scenarios: tuple[str, ...],
+    sizes: tuple[int, ...],
+    trials: int,
+    modes: tuple[str, ...] = MODES,
+    duration: float | None = None,
+    progress: Callable[[int], None] | None = None,
+    backend: str | None = None,
+    min_shape: float | None = 2.0,
+    jobs: int = 1,
+    checkpoint: Path | None = None,
+) -> list[dict[str, Any]]:
     """Every (scenario, N, seed, mode) trial; seeds 0 .. trials - 1, run seed by seed.
 
     With ``jobs`` > 1 the trials run in that many worker processes; each trial is seeded, so the results
@@ -151,8 +186,13 @@ def run_stress(scenarios: tuple[str, ...], sizes: tuple[int, ...], trials: int, 
     resumes where it stopped.
     """
     # seed by seed, so that an interrupted run holds the same seeds for every scenario, size and mode
-    plan = [(scenario, n, seed, mode, duration, backend, min_shape)
-            for seed in range(trials) for scenario in scenarios for n in sizes for mode in modes]
+    plan = [
+        (scenario, n, seed, mode, duration, backend, min_shape)
+        for seed in range(trials)
+        for scenario in scenarios
+        for n in sizes
+        for mode in modes
+    ]
     done = _load_checkpoint(checkpoint) if checkpoint is not None else {}
     results: list[dict[str, Any] | None] = [done.get(_trial_key(args)) for args in plan]
     todo = [i for i, r in enumerate(results) if r is None]

@@ -147,7 +147,7 @@ class Pose:
         return head + nb.tobytes()
 
     @classmethod
-    def from_bytes(cls, data: bytes) -> "Pose":
+    def from_bytes(cls, data: bytes) -> Pose:
         _header(data, b"SKYP", "pose", POSE_HEADER)
         _, _, _, stamp, step, robot, m, qx, qy, c, s, seq = _POSE.unpack_from(data)
         if len(data) != POSE_HEADER + 16 * m:
@@ -199,7 +199,7 @@ class Wheels:
         )
 
     @classmethod
-    def from_bytes(cls, data: bytes) -> "Wheels":
+    def from_bytes(cls, data: bytes) -> Wheels:
         _header(data, b"SKYW", "wheels", WHEELS_SIZE)
         if len(data) != WHEELS_SIZE:
             raise MessageError(f"a wheels message is {WHEELS_SIZE} bytes, got {len(data)}")
@@ -257,7 +257,7 @@ class ObservationMsg:
         )
 
     @classmethod
-    def from_bytes(cls, data: bytes) -> "ObservationMsg":
+    def from_bytes(cls, data: bytes) -> ObservationMsg:
         _header(data, b"SKYO", "observation", OBS_HEADER)
         _, _, _, stamp, step, n, _, ax, ay, az, _ = _OBS.unpack_from(data)
         if len(data) != OBS_HEADER + 32 * n:
@@ -304,7 +304,7 @@ class AerialState:
         )
 
     @classmethod
-    def from_bytes(cls, data: bytes) -> "AerialState":
+    def from_bytes(cls, data: bytes) -> AerialState:
         _header(data, b"SKYA", "aerial state", AERIAL_SIZE)
         if len(data) != AERIAL_SIZE:
             raise MessageError(f"an aerial state message is {AERIAL_SIZE} bytes, got {len(data)}")

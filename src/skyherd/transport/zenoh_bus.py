@@ -27,9 +27,10 @@ from __future__ import annotations
 import json
 import queue
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 from skyherd.errors import SkyherdError
 
@@ -189,7 +190,7 @@ class Inbox(Generic[T]):
         keep: bool = True,
     ) -> None:
         self.kind = kind
-        self.queue: "queue.Queue[tuple[str, T]]" = queue.Queue()
+        self.queue: queue.Queue[tuple[str, T]] = queue.Queue()
         self._decode, self._counters, self._on, self._keep = decode, counters, on_message, keep
         self._sub = session.declare_subscriber(key, self._callback)
 

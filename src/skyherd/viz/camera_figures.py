@@ -8,12 +8,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from skyherd.abstraction.ellipse import abstract_error, rotation  # noqa: E402
-from skyherd.aerial.estimator import Observation  # noqa: E402
-from skyherd.sim.simulator import RunResult  # noqa: E402
+from skyherd.abstraction.ellipse import abstract_error, rotation
+from skyherd.aerial.estimator import Observation
+from skyherd.sim.simulator import RunResult
 
 ELLIPSE_SIGMAS = 2.0
 
@@ -56,7 +56,9 @@ def plot_camera_view(result: RunResult, path: Path) -> Path:
     for ax, i in zip(axes[0], idx):
         t = float(arr["t"][i])
         heading = np.column_stack([np.cos(arr["pose"][i, :, 2]), np.sin(arr["pose"][i, :, 2])])
-        obs = Observation(t, arr["q"][i], arr["aerial"][i], heading=heading, aerial_yaw=sc.perception.aerial_yaw(t))
+        obs = Observation(
+            t, arr["q"][i], arr["aerial"][i], heading=heading, aerial_yaw=sc.perception.aerial_yaw(t)
+        )
         _, rep = cam.measure(obs)
         frame = rep.frame
         rgb = np.zeros(frame.shape[1:] + (3,), dtype=np.uint8)
@@ -64,24 +66,33 @@ def plot_camera_view(result: RunResult, path: Path) -> Path:
         rgb[..., 0] = frame[1]
         rgb[..., 2] = np.minimum(frame[0], frame[1])
         ax.imshow(rgb, interpolation="nearest")
-        ax.scatter(*rep.centres.uv.T, s=60, facecolors="none", edgecolors="w", lw=0.8, label="centre detections")
+        ax.scatter(
+            *rep.centres.uv.T, s=60, facecolors="none", edgecolors="w", lw=0.8, label="centre detections"
+        )
         ax.scatter(*rep.noses.uv.T, s=25, marker="+", color="orange", lw=0.8, label="nose detections")
         cut = rep.centres.cut
         if cut.any():
             ax.scatter(*rep.centres.uv[cut].T, s=90, marker="x", color="m", label="cut by the border")
-        for a, style, label in ((arr["a_est"][i], dict(color="yellow", lw=1.5), "estimate (broadcast)"),
-                                (arr["a"][i], dict(color="cyan", lw=1.0, ls=":"), "truth")):
+        for a, style, label in (
+            (arr["a_est"][i], dict(color="yellow", lw=1.5), "estimate (broadcast)"),
+            (arr["a"][i], dict(color="cyan", lw=1.0, ls=":"), "truth"),
+        ):
             pts = np.column_stack([ellipse_points(a), np.full(90, h_m)])
             uv, front = project(sc.perception.camera.build(), rep.pose_true, pts)
             ax.plot(*uv[front].T, **style, label=label)
         ax.set_xlim(-0.5, frame.shape[2] - 0.5)
         ax.set_ylim(frame.shape[1] - 0.5, -0.5)
-        ax.set_title(f"t = {t:.1f} s, altitude {arr['aerial'][i, 2]:.2f} m, seen {rep.points.n_seen} "
-                     f"of {arr['q'].shape[1]}", fontsize=9)
+        ax.set_title(
+            f"t = {t:.1f} s, altitude {arr['aerial'][i, 2]:.2f} m, seen {rep.points.n_seen} "
+            f"of {arr['q'].shape[1]}",
+            fontsize=9,
+        )
         ax.set_xlabel("u (px)")
         ax.set_ylabel("v (px)")
     axes[0][0].legend(loc="lower left", fontsize=7, framealpha=0.6)
-    fig.suptitle(f"{result.summary['scenario']}: the aerial robot's camera (ellipses at {ELLIPSE_SIGMAS:g} sigma)")
+    fig.suptitle(
+        f"{result.summary['scenario']}: the aerial robot's camera (ellipses at {ELLIPSE_SIGMAS:g} sigma)"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -107,8 +118,9 @@ def plot_estimate(result: RunResult, path: Path) -> Path:
     axes[5].set_xlabel("t (s)")
     rms = result.summary.get("estimation", {}).get("rms", {})
     txt = ", ".join(f"{k} {v:.4f}" for k, v in rms.items() if v is not None)
-    axes[0].set_title(f"estimate ({result.summary['estimator']}) against the truth; RMS in the windows: {txt}",
-                      fontsize=9)
+    axes[0].set_title(
+        f"estimate ({result.summary['estimator']}) against the truth; RMS in the windows: {txt}", fontsize=9
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -8,13 +8,13 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
-from matplotlib.collections import PatchCollection  # noqa: E402
-from matplotlib.patches import Circle, Ellipse  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.animation import FuncAnimation, PillowWriter
+from matplotlib.collections import PatchCollection
+from matplotlib.patches import Circle, Ellipse
 
-from skyherd.sim.simulator import RunResult  # noqa: E402
+from skyherd.sim.simulator import RunResult
 
 ELLIPSE_SIGMAS = 2.0
 """Ellipses are drawn at two standard deviations: the boundary of a team spread evenly inside it."""
@@ -60,13 +60,22 @@ def plot_team(result: RunResult, path: Path, snapshots: int = 6) -> Path:
         _draw_team(ax, arr["q"][i], arr["pose"][i], eps, c, 0.8)
         ax.add_patch(ellipse_patch(arr["a"][i], color=c, lw=1.5))
         ax.add_patch(ellipse_patch(arr["a_des"][i], color=c, lw=1, ls=":"))
-        ax.annotate(f"t={t[i]:.0f} s", arr["a"][i, :2], xytext=(0, -2.6 * ELLIPSE_SIGMAS), textcoords="offset fontsize",
-                    ha="center", fontsize=8, color=c)
+        ax.annotate(
+            f"t={t[i]:.0f} s",
+            arr["a"][i, :2],
+            xytext=(0, -2.6 * ELLIPSE_SIGMAS),
+            textcoords="offset fontsize",
+            ha="center",
+            fontsize=8,
+            color=c,
+        )
     ax.set_aspect("equal")
     ax.autoscale_view()
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"{result.summary['scenario']}: {result.summary['N']} robots; solid ellipse: team, dotted: desired")
+    ax.set_title(
+        f"{result.summary['scenario']}: {result.summary['N']} robots; solid ellipse: team, dotted: desired"
+    )
     ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)

@@ -19,7 +19,9 @@ if TYPE_CHECKING:
     from skyherd.world.physics import MujocoWorld
 
 
-def make_world(scenario: "Scenario", pose: NDArray[np.float64], robot: DiffDrive) -> "KinematicWorld | MujocoWorld":
+def make_world(
+    scenario: Scenario, pose: NDArray[np.float64], robot: DiffDrive
+) -> KinematicWorld | MujocoWorld:
     """The world backend the scenario names, started at ``pose`` (N, 3).
 
     ``mujoco``: SCARAB rigid bodies in MuJoCo (``skyherd.world.physics``), the aerial robot's mocap body

@@ -19,7 +19,10 @@ from skyherd.world.state import PlanarState
 
 Array = NDArray[np.float64]
 
-_SERIES_TERMS = ((1 / 2, 1 / 12, 1 / 30, 1 / 56, 1 / 90, 1 / 132), (1 / 6, 1 / 20, 1 / 42, 1 / 72, 1 / 110, 1 / 156))
+_SERIES_TERMS = (
+    (1 / 2, 1 / 12, 1 / 30, 1 / 56, 1 / 90, 1 / 132),
+    (1 / 6, 1 / 20, 1 / 42, 1 / 72, 1 / 110, 1 / 156),
+)
 
 
 def _terms_needed(x_max: float) -> int:

@@ -41,7 +41,8 @@ class NeighbourSensor:
         x, y = np.ascontiguousarray(q[:, 0]), np.ascontiguousarray(q[:, 1])
         if self._stale(x, y):
             cand = cKDTree(q, balanced_tree=False, compact_nodes=False).query_pairs(
-                self.radius + self.skin, output_type="ndarray")
+                self.radius + self.skin, output_type="ndarray"
+            )
             self._cand = np.ascontiguousarray(cand.astype(np.int64, copy=False))
             self._ref = np.stack([x, y])
             self.rebuilds += 1

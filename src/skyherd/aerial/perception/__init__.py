@@ -23,19 +23,27 @@ RNG_STREAM = 4
 """Perception's random stream is seeded with (scenario seed, RNG_STREAM), apart from the start's."""
 
 
-def make_perception_estimator(name: str, scenario: "Scenario", robot: "DiffDrive") -> Any:
+def make_perception_estimator(name: str, scenario: Scenario, robot: DiffDrive) -> Any:
     """The ``tracker`` or ``camera`` estimator configured by ``scenario.perception``."""
     p = scenario.perception
     rng = np.random.default_rng([scenario.seed, RNG_STREAM])
     if name == "tracker":
         return TrackerEstimator(p.tracker.build(), robot.offset, rng, p.filter.build())
     if name == "camera":
-        return CameraEstimator(p.camera.build(), p.markers.build(), p.sensor.build(), p.pose_error.build(),
-                               robot.offset, rng, p.filter.build(), p.camera.rate)
+        return CameraEstimator(
+            p.camera.build(),
+            p.markers.build(),
+            p.sensor.build(),
+            p.pose_error.build(),
+            robot.offset,
+            rng,
+            p.filter.build(),
+            p.camera.rate,
+        )
     raise ValueError(f"unknown perception estimator {name!r}")
 
 
-def make_altitude_policy(scenario: "Scenario") -> AltitudePolicy | None:
+def make_altitude_policy(scenario: Scenario) -> AltitudePolicy | None:
     """The fitting altitude policy if the scenario asks for it (``auto`` does with the camera), else None."""
     alt = scenario.perception.altitude
     if alt.mode == "fixed" or (alt.mode == "auto" and scenario.estimator != "camera"):
@@ -44,7 +52,21 @@ def make_altitude_policy(scenario: "Scenario") -> AltitudePolicy | None:
 
 
 __all__ = [
-    "AltitudeConfig", "AltitudePolicy", "CameraConfig", "CameraError", "CameraEstimator", "EllipseFilter",
-    "FilterConfig", "MarkerConfig", "SensorConfig", "TrackerConfig", "TrackerEstimator", "back_project",
-    "camera_pose", "fit_altitude", "make_altitude_policy", "make_perception_estimator", "project",
+    "AltitudeConfig",
+    "AltitudePolicy",
+    "CameraConfig",
+    "CameraError",
+    "CameraEstimator",
+    "EllipseFilter",
+    "FilterConfig",
+    "MarkerConfig",
+    "SensorConfig",
+    "TrackerConfig",
+    "TrackerEstimator",
+    "back_project",
+    "camera_pose",
+    "fit_altitude",
+    "make_altitude_policy",
+    "make_perception_estimator",
+    "project",
 ]

@@ -36,8 +36,13 @@ def _rms(e: NDArray[np.float64], mask: NDArray[np.bool_]) -> dict[str, float | N
     return out
 
 
-def estimation_summary(t: NDArray[np.float64], a: NDArray[np.float64], a_est: NDArray[np.float64],
-                       n_seen: NDArray[np.float64], windows: list[tuple[float, float]]) -> dict[str, Any]:
+def estimation_summary(
+    t: NDArray[np.float64],
+    a: NDArray[np.float64],
+    a_est: NDArray[np.float64],
+    n_seen: NDArray[np.float64],
+    windows: list[tuple[float, float]],
+) -> dict[str, Any]:
     """RMS errors of the estimate in the MSE windows and from the first fix (>= 3 robots seen) on."""
     e = estimation_errors(a, a_est)
     fixed = np.flatnonzero(n_seen >= 3)

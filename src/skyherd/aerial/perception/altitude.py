@@ -49,12 +49,20 @@ class AltitudeConfig:
             raise SkyherdError(f"altitude.climb must be above 1, got {self.climb!r}")
 
 
-def fit_altitude(a: ArrayLike, camera: CameraConfig, config: AltitudeConfig, marker_height: float,
-                 camera_xy: ArrayLike, yaw: float) -> float:
+def fit_altitude(
+    a: ArrayLike,
+    camera: CameraConfig,
+    config: AltitudeConfig,
+    marker_height: float,
+    camera_xy: ArrayLike,
+    yaw: float,
+) -> float:
     """z_fit(a) above: the lowest altitude that keeps the k-sigma ellipse of ``a`` and the margin in view."""
     mu, sigma = to_covariance(a)
     c, s = np.cos(yaw), np.sin(yaw)
-    axes = np.array([[c, s], [s, -c]])  # image x and image y on the ground, in {W} (camera.BASE turned by yaw)
+    axes = np.array(
+        [[c, s], [s, -c]]
+    )  # image x and image y on the ground, in {W} (camera.BASE turned by yaw)
     d = axes @ (mu - np.asarray(camera_xy, dtype=float))
     reach = config.extent_sigmas * np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", axes, sigma, axes), 0.0))
     cx, cy = camera.principal

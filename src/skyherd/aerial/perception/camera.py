@@ -66,9 +66,13 @@ class CameraConfig:
 
     def __post_init__(self) -> None:
         if not (isinstance(self.width, (int, np.integer)) and isinstance(self.height, (int, np.integer))):
-            raise CameraError(f"camera width and height must be whole pixels, got {self.width!r} x {self.height!r}")
+            raise CameraError(
+                f"camera width and height must be whole pixels, got {self.width!r} x {self.height!r}"
+            )
         if self.width < 16 or self.height < 16:
-            raise CameraError(f"camera resolution {self.width} x {self.height} is too small (at least 16 x 16)")
+            raise CameraError(
+                f"camera resolution {self.width} x {self.height} is too small (at least 16 x 16)"
+            )
         for name in ("fx", "fy"):
             f = getattr(self, name)
             if not (np.isfinite(f) and f > 0):
@@ -102,7 +106,10 @@ class CameraConfig:
     def half_view(self) -> tuple[float, float]:
         """tan of the half field of view along image x and image y (the smaller side of the principal point)."""
         cx, cy = self.principal
-        return (min(cx + 0.5, self.width - 0.5 - cx) / self.fx, min(cy + 0.5, self.height - 0.5 - cy) / self.fy)
+        return (
+            min(cx + 0.5, self.width - 0.5 - cx) / self.fx,
+            min(cy + 0.5, self.height - 0.5 - cy) / self.fy,
+        )
 
 
 @dataclass(frozen=True)
@@ -113,8 +120,9 @@ class CameraPose:
     R: Array
 
 
-def camera_pose(config: CameraConfig, position: ArrayLike, yaw: float,
-                tilt: tuple[float, float] = (0.0, 0.0)) -> CameraPose:
+def camera_pose(
+    config: CameraConfig, position: ArrayLike, yaw: float, tilt: tuple[float, float] = (0.0, 0.0)
+) -> CameraPose:
     """The camera's pose in {W} for the aerial robot at ``position`` with heading ``yaw`` and attitude error
     ``tilt`` (roll, pitch) of its body."""
     body = rot_z(yaw) @ rot_rpy(tilt[0], tilt[1])
@@ -134,8 +142,9 @@ def project(config: CameraConfig, pose: CameraPose, points: ArrayLike) -> tuple[
     return uv, front
 
 
-def back_project(config: CameraConfig, pose: CameraPose, pixels: ArrayLike,
-                 plane_z: float = 0.0) -> tuple[Array, NDArray[np.bool_]]:
+def back_project(
+    config: CameraConfig, pose: CameraPose, pixels: ArrayLike, plane_z: float = 0.0
+) -> tuple[Array, NDArray[np.bool_]]:
     """Points (M, 2) where the rays of ``pixels`` (M, 2) meet the plane z = ``plane_z``, and which rays do
     (rays parallel to the plane or meeting it behind the camera do not; their points are NaN)."""
     uv = np.asarray(pixels, dtype=float).reshape(-1, 2)
@@ -153,5 +162,9 @@ def back_project(config: CameraConfig, pose: CameraPose, pixels: ArrayLike,
 def in_image(config: CameraConfig, uv: ArrayLike, margin: float = 0.0) -> NDArray[np.bool_]:
     """Pixels inside the image, at least ``margin`` pixels from its border."""
     uv = np.asarray(uv, dtype=float)
-    return ((uv[..., 0] >= margin - 0.5) & (uv[..., 0] <= config.width - 0.5 - margin)
-            & (uv[..., 1] >= margin - 0.5) & (uv[..., 1] <= config.height - 0.5 - margin))
+    return (
+        (uv[..., 0] >= margin - 0.5)
+        & (uv[..., 0] <= config.width - 0.5 - margin)
+        & (uv[..., 1] >= margin - 0.5)
+        & (uv[..., 1] <= config.height - 0.5 - margin)
+    )

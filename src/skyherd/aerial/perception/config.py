@@ -42,8 +42,13 @@ class TrackerSection(_Strict):
     hold: NonNegative = 0.5
 
     def build(self) -> TrackerConfig:
-        return TrackerConfig(position_sigma=self.position_sigma, heading_sigma=float(np.radians(self.heading_sigma_deg)),
-                             rate=self.rate, dropout=self.dropout, hold=self.hold)
+        return TrackerConfig(
+            position_sigma=self.position_sigma,
+            heading_sigma=float(np.radians(self.heading_sigma_deg)),
+            rate=self.rate,
+            dropout=self.dropout,
+            hold=self.hold,
+        )
 
 
 class CameraSection(_Strict):
@@ -61,14 +66,21 @@ class CameraSection(_Strict):
     """Frames per second; by default one frame every control step."""
 
     @model_validator(mode="after")
-    def _valid(self) -> "CameraSection":
+    def _valid(self) -> CameraSection:
         _checked(self.build)
         return self
 
     def build(self) -> CameraConfig:
-        return CameraConfig(width=self.width, height=self.height, fx=self.fx, fy=self.fy, cx=self.cx, cy=self.cy,
-                            mount_offset=self.mount_offset,
-                            mount_rpy=tuple(float(np.radians(v)) for v in self.mount_rpy_deg))
+        return CameraConfig(
+            width=self.width,
+            height=self.height,
+            fx=self.fx,
+            fy=self.fy,
+            cx=self.cx,
+            cy=self.cy,
+            mount_offset=self.mount_offset,
+            mount_rpy=tuple(float(np.radians(v)) for v in self.mount_rpy_deg),
+        )
 
 
 class MarkerSection(_Strict):
@@ -88,7 +100,7 @@ class SensorSection(_Strict):
     threshold: float | None = None
 
     @model_validator(mode="after")
-    def _valid(self) -> "SensorSection":
+    def _valid(self) -> SensorSection:
         _checked(self.build)
         return self
 
@@ -106,8 +118,13 @@ class PoseErrorSection(_Strict):
     correlation_time: NonNegative = 1.0
 
     def build(self) -> PoseErrorConfig:
-        return PoseErrorConfig(position=self.position, altitude=self.altitude, yaw=float(np.radians(self.yaw_deg)),
-                               tilt=float(np.radians(self.tilt_deg)), correlation_time=self.correlation_time)
+        return PoseErrorConfig(
+            position=self.position,
+            altitude=self.altitude,
+            yaw=float(np.radians(self.yaw_deg)),
+            tilt=float(np.radians(self.tilt_deg)),
+            correlation_time=self.correlation_time,
+        )
 
 
 class FilterSection(_Strict):
@@ -130,7 +147,7 @@ class AltitudeSection(_Strict):
     climb: Annotated[float, Field(gt=1)] = 1.3
 
     @model_validator(mode="after")
-    def _valid(self) -> "AltitudeSection":
+    def _valid(self) -> AltitudeSection:
         _checked(self.build)
         return self
 

@@ -16,7 +16,12 @@ from skyherd.aerial.estimator import Estimate, Observation
 from skyherd.aerial.perception.camera import CameraConfig, CameraPose, camera_pose
 from skyherd.aerial.perception.filter import EllipseFilter, FilterConfig
 from skyherd.aerial.perception.markers import (
-    Blobs, MarkerConfig, MarkerRenderer, SensorConfig, detect, detect_frame,
+    Blobs,
+    MarkerConfig,
+    MarkerRenderer,
+    SensorConfig,
+    detect,
+    detect_frame,
 )
 from skyherd.aerial.perception.pose import PoseError, PoseErrorConfig
 from skyherd.aerial.perception.state import MarkerPoints, local_state, points_from_markers, to_world
@@ -37,8 +42,13 @@ class TrackerEstimator:
     """phi of the reference points rebuilt from the overhead tracker's noisy poses, filtered. ``n_seen`` is
     the count in the latest sample; robots missing from it are carried for ``hold`` seconds."""
 
-    def __init__(self, config: TrackerConfig, offset: float, rng: np.random.Generator,
-                 filter_config: FilterConfig | None = None) -> None:
+    def __init__(
+        self,
+        config: TrackerConfig,
+        offset: float,
+        rng: np.random.Generator,
+        filter_config: FilterConfig | None = None,
+    ) -> None:
         self.tracker = OverheadTracker(config, rng)
         self.offset = offset
         self.filter = EllipseFilter(filter_config)
@@ -80,9 +90,17 @@ class CameraEstimator:
     """The aerial robot's camera: render the markers from the true pose, detect them, back-project them
     with the estimated pose onto the marker plane in {A}, take phi there, move it to {W}, filter."""
 
-    def __init__(self, camera: CameraConfig, markers: MarkerConfig, sensor: SensorConfig,
-                 pose_error: PoseErrorConfig, offset: float, rng: np.random.Generator,
-                 filter_config: FilterConfig | None = None, rate: float | None = None) -> None:
+    def __init__(
+        self,
+        camera: CameraConfig,
+        markers: MarkerConfig,
+        sensor: SensorConfig,
+        pose_error: PoseErrorConfig,
+        offset: float,
+        rng: np.random.Generator,
+        filter_config: FilterConfig | None = None,
+        rate: float | None = None,
+    ) -> None:
         self.camera, self.markers, self.sensor = camera, markers, sensor
         self.renderer = MarkerRenderer(camera, markers, sensor, rng)
         self.pose_error = PoseError(pose_error, rng)
@@ -116,9 +134,14 @@ class CameraEstimator:
         a_local = local_state(pts.points, pts.weights)
         a_w = None if a_local is None else to_world(a_local, pos_hat[:2], yaw_hat)
         report = FrameReport(
-            t=obs.t, frame=frame.copy() if self.keep_frames else frame, centres=centres, noses=noses,
-            points=pts, pose_true=true_pose,
-            pose_error=err, a_frame=a_w,
+            t=obs.t,
+            frame=frame.copy() if self.keep_frames else frame,
+            centres=centres,
+            noses=noses,
+            points=pts,
+            pose_true=true_pose,
+            pose_error=err,
+            a_frame=a_w,
         )
         return a_w, report
 

@@ -18,7 +18,6 @@ and flagged, so that a half-seen marker never biases a centroid.
 from __future__ import annotations
 
 from dataclasses import dataclass
-
 from typing import Any
 
 import numpy as np
@@ -107,21 +106,26 @@ class MarkerRenderer:
     The two planes are views of one buffer, stacked with ``GAP`` blank rows between them (``stacked``), which
     ``detect_frame`` labels in one pass."""
 
-    def __init__(self, camera: CameraConfig, markers: MarkerConfig, sensor: SensorConfig,
-                 rng: np.random.Generator) -> None:
+    def __init__(
+        self, camera: CameraConfig, markers: MarkerConfig, sensor: SensorConfig, rng: np.random.Generator
+    ) -> None:
         self.camera, self.markers, self.sensor = camera, markers, sensor
         self.rng = rng
         self._cv2 = opencv()
         ang = np.linspace(0.0, 2 * np.pi, VERTICES, endpoint=False)
         self._circle = np.column_stack([np.cos(ang), np.sin(ang), np.zeros(VERTICES)])
         shape = (2, camera.height + _PAD, camera.width + _PAD)
-        bank = rng.normal(sensor.background, sensor.noise, size=shape) if sensor.noise > 0 else \
-            np.full(shape, sensor.background)
+        bank = (
+            rng.normal(sensor.background, sensor.noise, size=shape)
+            if sensor.noise > 0
+            else np.full(shape, sensor.background)
+        )
         self._bank = np.clip(np.rint(bank), 0, 255).astype(np.uint8)
         h, w = camera.height, camera.width
         self.stacked = np.zeros((2 * h + GAP, w), dtype=np.uint8)
         self._frame = np.lib.stride_tricks.as_strided(
-            self.stacked, shape=(2, h, w), strides=((h + GAP) * w, w, 1), writeable=True)
+            self.stacked, shape=(2, h, w), strides=((h + GAP) * w, w, 1), writeable=True
+        )
 
     def _polygons(self, pose: CameraPose, centres: Array, radius: float) -> list[NDArray[np.int32]]:
         n = centres.shape[0]
@@ -146,13 +150,14 @@ class MarkerRenderer:
         level = int(round(self.sensor.contrast))
         h, w = self.camera.height, self.camera.width
         oy, ox = self.rng.integers(0, _PAD + 1, size=(2, 2))
-        for plane, (pos, radius) in enumerate(((centre, self.markers.centre_radius),
-                                               (nose, self.markers.nose_radius))):
+        for plane, (pos, radius) in enumerate(
+            ((centre, self.markers.centre_radius), (nose, self.markers.nose_radius))
+        ):
             view = frame[plane]
             polys = self._polygons(pose, pos, radius)
             if polys:
                 cv2.fillPoly(view, polys, level, lineType=cv2.LINE_AA, shift=SHIFT)
-            window = self._bank[plane, oy[plane]:oy[plane] + h, ox[plane]:ox[plane] + w]
+            window = self._bank[plane, oy[plane] : oy[plane] + h, ox[plane] : ox[plane] + w]
             cv2.add(view, window, dst=view)
         return frame
 
@@ -175,8 +180,9 @@ class Blobs:
 EMPTY = Blobs(np.empty((0, 2)), np.empty(0, dtype=np.int64), np.empty(0), np.empty(0, dtype=bool))
 
 
-def _components(img: NDArray[np.uint8], threshold: float, min_area: int,
-                planes: tuple[tuple[int, int], ...]) -> list[Blobs]:
+def _components(
+    img: NDArray[np.uint8], threshold: float, min_area: int, planes: tuple[tuple[int, int], ...]
+) -> list[Blobs]:
     """Label ``img`` once and split its components among the row ranges ``planes``."""
     cv2 = opencv()
     thr = float(threshold)

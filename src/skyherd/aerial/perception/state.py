@@ -53,8 +53,9 @@ class MarkerPoints:
         return int(round(self.weights.sum()))
 
 
-def robots_per_blob(blobs: Blobs, camera: CameraConfig, pose: CameraPose, markers: MarkerConfig,
-                    radius: float) -> NDArray[np.int64]:
+def robots_per_blob(
+    blobs: Blobs, camera: CameraConfig, pose: CameraPose, markers: MarkerConfig, radius: float
+) -> NDArray[np.int64]:
     """How many discs of ``radius`` each component holds, from its area against one disc's area at the
     plane's depth below the camera. The anti-aliased edge adds about half a pixel to a disc's radius above
     the threshold (``AA_GROWTH``)."""
@@ -73,8 +74,9 @@ def _nearest(a: Array, b: Array, reach: float) -> tuple[Array, NDArray[np.int64]
     return dist, np.minimum(idx, len(b) - 1)
 
 
-def points_from_markers(centres: Blobs, noses: Blobs, camera: CameraConfig, pose: CameraPose,
-                        markers: MarkerConfig, offset: float) -> MarkerPoints:
+def points_from_markers(
+    centres: Blobs, noses: Blobs, camera: CameraConfig, pose: CameraPose, markers: MarkerConfig, offset: float
+) -> MarkerPoints:
     """Reference points in the frame of ``pose`` (normally {A}) from the two planes' components."""
     keep = ~centres.cut
     n_cut = int(np.count_nonzero(centres.cut))
@@ -93,8 +95,12 @@ def points_from_markers(centres: Blobs, noses: Blobs, camera: CameraConfig, pose
         vec = n_xy[idx[paired]] - c_xy[paired]
         pts[paired] += offset * vec / np.linalg.norm(vec, axis=1, keepdims=True)
     return MarkerPoints(
-        points=pts, weights=mult.astype(float), n_cut=n_cut, n_merged=int(mult[~single].sum()),
-        n_unpaired=int(np.count_nonzero(single & ~paired)), centres=c_xy,
+        points=pts,
+        weights=mult.astype(float),
+        n_cut=n_cut,
+        n_merged=int(mult[~single].sum()),
+        n_unpaired=int(np.count_nonzero(single & ~paired)),
+        centres=c_xy,
     )
 
 

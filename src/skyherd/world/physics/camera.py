@@ -38,8 +38,7 @@ class RenderError(SkyherdError):
 
 
 _PROBE = (
-    "import skyherd.world.physics, mujoco\n"
-    "ctx = mujoco.GLContext(16, 16); ctx.make_current(); ctx.free()\n"
+    "import skyherd.world.physics, mujoco\nctx = mujoco.GLContext(16, 16); ctx.make_current(); ctx.free()\n"
 )
 _probed: tuple[bool, str] | None = None
 
@@ -50,7 +49,9 @@ def _gl_name() -> str:
 
 def _needs_display() -> bool:
     """GLFW (MuJoCo's default) opens a window: without a display it aborts the process, so never try."""
-    return _gl_name().lower() in ("", "glfw", "enable", "enabled", "on", "true", "1") and not os.environ.get("DISPLAY")
+    return _gl_name().lower() in ("", "glfw", "enable", "enabled", "on", "true", "1") and not os.environ.get(
+        "DISPLAY"
+    )
 
 
 def offscreen_available() -> tuple[bool, str]:
@@ -61,13 +62,20 @@ def offscreen_available() -> tuple[bool, str]:
     global _probed
     if _probed is None:
         if _needs_display():
-            _probed = (False, f"MUJOCO_GL={_gl_name()!r} (GLFW) needs a display and there is none, and no EGL "
-                              "or OSMesa library was found to use instead")
+            _probed = (
+                False,
+                f"MUJOCO_GL={_gl_name()!r} (GLFW) needs a display and there is none, and no EGL "
+                "or OSMesa library was found to use instead",
+            )
         else:
             run = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True, timeout=120)
             last = (run.stderr.strip().splitlines() or ["(no message)"])[-1]
-            _probed = (run.returncode == 0, "" if run.returncode == 0 else
-                       f"no offscreen OpenGL context (MUJOCO_GL={_gl_name()!r}): {last}")
+            _probed = (
+                run.returncode == 0,
+                ""
+                if run.returncode == 0
+                else f"no offscreen OpenGL context (MUJOCO_GL={_gl_name()!r}): {last}",
+            )
     return _probed
 
 
@@ -78,8 +86,9 @@ class MujocoMarkerRenderer:
     ``SensorConfig``; the renderer sets the MuJoCo camera's intrinsics and the marker discs from them.
     """
 
-    def __init__(self, world: "MujocoWorld", camera: Any, markers: Any, sensor: Any,
-                 rng: np.random.Generator) -> None:
+    def __init__(
+        self, world: MujocoWorld, camera: Any, markers: Any, sensor: Any, rng: np.random.Generator
+    ) -> None:
         mj = world._mj
         self.world, self.camera, self.markers, self.sensor, self.rng = world, camera, markers, sensor, rng
         m = world.model
@@ -98,19 +107,25 @@ class MujocoMarkerRenderer:
         z = float(markers.height) - MARKER_HALF
         if z <= 0:
             raise RenderError(f"markers.height ({markers.height} m) must be above the floor to be rendered")
-        for ids, radius, ahead in ((ids_c, markers.centre_radius, 0.0), (ids_n, markers.nose_radius,
-                                                                          markers.nose_distance)):
+        for ids, radius, ahead in (
+            (ids_c, markers.centre_radius, 0.0),
+            (ids_n, markers.nose_radius, markers.nose_distance),
+        ):
             m.geom_size[ids, 0] = radius
             m.geom_rbound[ids] = float(np.hypot(radius, MARKER_HALF))
             m.geom_pos[ids] = (ahead, 0.0, z)
         if _needs_display():
-            raise RenderError("MuJoCo's offscreen renderer needs EGL or OSMesa when there is no display: install "
-                              "libegl1 libegl-mesa0 libgl1-mesa-dri (or libosmesa6) and set MUJOCO_GL=egl (or osmesa)")
+            raise RenderError(
+                "MuJoCo's offscreen renderer needs EGL or OSMesa when there is no display: install "
+                "libegl1 libegl-mesa0 libgl1-mesa-dri (or libosmesa6) and set MUJOCO_GL=egl (or osmesa)"
+            )
         try:
             self._renderer = mj.Renderer(m, h, w)
         except Exception as err:  # noqa: BLE001 - the GL stack reports failures in many ways
-            raise RenderError(f"MuJoCo's offscreen renderer cannot start (MUJOCO_GL={_gl_name()!r}): {err}; "
-                              "install EGL (libegl1 libegl-mesa0 libgl1-mesa-dri) or OSMesa (libosmesa6)") from None
+            raise RenderError(
+                f"MuJoCo's offscreen renderer cannot start (MUJOCO_GL={_gl_name()!r}): {err}; "
+                "install EGL (libegl1 libegl-mesa0 libgl1-mesa-dri) or OSMesa (libosmesa6)"
+            ) from None
         self._frame = np.empty((2, h, w), dtype=np.uint8)
 
     def rgb(self, pose: Any) -> NDArray[np.uint8]:
@@ -141,12 +156,14 @@ class MujocoMarkerRenderer:
         self._renderer.close()
 
 
-def attach_renderer(estimator: Any, world: "MujocoWorld") -> MujocoMarkerRenderer:
+def attach_renderer(estimator: Any, world: MujocoWorld) -> MujocoMarkerRenderer:
     """Make a camera estimator draw its frames with MuJoCo from ``world`` instead of synthetically."""
     needed = ("renderer", "camera", "markers", "sensor")
     if not all(hasattr(estimator, a) for a in needed):
-        raise RenderError("physics.render_camera needs the camera estimator (the one that renders frames); "
-                          f"this scenario's estimator is {type(estimator).__name__}")
+        raise RenderError(
+            "physics.render_camera needs the camera estimator (the one that renders frames); "
+            f"this scenario's estimator is {type(estimator).__name__}"
+        )
     rng = getattr(estimator.renderer, "rng", None) or np.random.default_rng(0)
     renderer = MujocoMarkerRenderer(world, estimator.camera, estimator.markers, estimator.sensor, rng)
     estimator.renderer = renderer

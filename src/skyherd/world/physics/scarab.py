@@ -86,7 +86,11 @@ class ScarabBody:
     def com_height(self) -> float:
         chassis_z = 0.5 * (self.clearance + self.height)
         battery_z = self.clearance + 0.25 * (self.height - self.clearance)
-        m = self.chassis_mass * chassis_z + self.battery_mass * battery_z + 2 * self.wheel_mass * self.wheel_radius
+        m = (
+            self.chassis_mass * chassis_z
+            + self.battery_mass * battery_z
+            + 2 * self.wheel_mass * self.wheel_radius
+        )
         return m / self.mass
 
     def tipping_acceleration(self) -> float:
@@ -108,46 +112,65 @@ class ScarabBody:
                 raise ModelError(f"physics.{f.name} must be positive, got {value!r}")
         b, w = robot.wheel_base, self.wheel_width
         if self.clearance >= self.height:
-            raise ModelError(f"physics.clearance ({self.clearance} m) must be below the robot's height "
-                             f"({self.height} m): the chassis would have no thickness")
+            raise ModelError(
+                f"physics.clearance ({self.clearance} m) must be below the robot's height "
+                f"({self.height} m): the chassis would have no thickness"
+            )
         if not self.clearance < self.wheel_radius < self.height:
-            raise ModelError(f"physics.wheel_radius ({self.wheel_radius} m) must lie between the clearance "
-                             f"({self.clearance} m) and the height ({self.height} m): the axle must be inside the "
-                             "chassis and the chassis clear of the floor")
+            raise ModelError(
+                f"physics.wheel_radius ({self.wheel_radius} m) must lie between the clearance "
+                f"({self.clearance} m) and the height ({self.height} m): the axle must be inside the "
+                "chassis and the chassis clear of the floor"
+            )
         if self.wheel_radius > 0.5 * self.length:
-            raise ModelError(f"physics.wheel_radius ({self.wheel_radius} m) is more than half the length "
-                             f"({self.length} m): the wheels would stick out in front")
+            raise ModelError(
+                f"physics.wheel_radius ({self.wheel_radius} m) is more than half the length "
+                f"({self.length} m): the wheels would stick out in front"
+            )
         if w >= b:
-            raise ModelError(f"physics.wheel_width ({w} m) must be below the wheel base ({b} m): the two "
-                             "wheels would overlap")
+            raise ModelError(
+                f"physics.wheel_width ({w} m) must be below the wheel base ({b} m): the two "
+                "wheels would overlap"
+            )
         if abs(self.caster_x) + self.caster_radius > 0.5 * self.length:
-            raise ModelError(f"physics.caster_x ({self.caster_x} m) puts the caster outside the chassis "
-                             f"(length {self.length} m)")
+            raise ModelError(
+                f"physics.caster_x ({self.caster_x} m) puts the caster outside the chassis "
+                f"(length {self.length} m)"
+            )
         if abs(self.caster_x) <= self.wheel_radius + self.caster_radius:
             raise ModelError(f"physics.caster_x ({self.caster_x} m) puts the caster inside a wheel")
         if abs(self.battery_x) > 0.5 * self.length:
-            raise ModelError(f"physics.battery_x ({self.battery_x} m) puts the battery outside the chassis "
-                             f"(length {self.length} m)")
+            raise ModelError(
+                f"physics.battery_x ({self.battery_x} m) puts the battery outside the chassis "
+                f"(length {self.length} m)"
+            )
         corners = [(0.5 * self.length, 0.5 * self.width), (self.wheel_radius, 0.5 * (b + w))]
         reach = max(math.hypot(x, y) for x, y in corners)
         if reach > robot.radius + 1e-9:
-            raise ModelError(f"the robot's outline reaches {reach:.3f} m from the axle centre, beyond the "
-                             f"circumscribing radius robot.radius = {robot.radius} m that the controller "
-                             "assumes (shrink physics.length / width / wheel_width or raise robot.radius)")
+            raise ModelError(
+                f"the robot's outline reaches {reach:.3f} m from the axle centre, beyond the "
+                f"circumscribing radius robot.radius = {robot.radius} m that the controller "
+                "assumes (shrink physics.length / width / wheel_width or raise robot.radius)"
+            )
         cx = self.com_x
         if not (min(0.0, self.caster_x) < cx < max(0.0, self.caster_x)):
-            raise ModelError(f"the centre of mass ({cx:.3f} m from the axle) is not between the axle and the "
-                             f"caster (physics.caster_x = {self.caster_x} m): the robot would tip over "
-                             "(move physics.battery_x towards the caster)")
+            raise ModelError(
+                f"the centre of mass ({cx:.3f} m from the axle) is not between the axle and the "
+                f"caster (physics.caster_x = {self.caster_x} m): the robot would tip over "
+                "(move physics.battery_x towards the caster)"
+            )
         if self.max_acceleration() >= self.tipping_acceleration():
             raise ModelError(
                 f"the motors can accelerate the robot at {self.max_acceleration():.2f} m/s^2, enough to tip "
                 f"it onto its front (from {self.tipping_acceleration():.2f} m/s^2): lower physics.torque_max "
-                "or move the battery further back")
+                "or move the battery further back"
+            )
         wheel_speed = robot.wheel_speed_max / self.wheel_radius
         if wheel_speed * self.timestep > 0.5:
-            raise ModelError(f"physics.timestep ({self.timestep} s) is too long: a wheel at full speed turns "
-                             f"{wheel_speed * self.timestep:.2f} rad per step (at most 0.5)")
+            raise ModelError(
+                f"physics.timestep ({self.timestep} s) is too long: a wheel at full speed turns "
+                f"{wheel_speed * self.timestep:.2f} rad per step (at most 0.5)"
+            )
 
 
 def _f(x: float) -> str:
@@ -185,9 +208,14 @@ def _robot_xml(i: int, x: float, y: float, yaw: float, body: ScarabBody, b: floa
     )
 
 
-def team_mjcf(pose: ArrayLike, robot: DiffDrive, body: ScarabBody | None = None,
-              aerial: tuple[float, float, float] = (0.0, 0.0, 3.0),
-              image_size: tuple[int, int] = (640, 480), focal_px: float = 200.0) -> str:
+def team_mjcf(
+    pose: ArrayLike,
+    robot: DiffDrive,
+    body: ScarabBody | None = None,
+    aerial: tuple[float, float, float] = (0.0, 0.0, 3.0),
+    image_size: tuple[int, int] = (640, 480),
+    focal_px: float = 200.0,
+) -> str:
     """The MJCF of N SCARABs at ``pose`` (N, 3: axle centre x, y and heading), a floor, and the aerial robot.
 
     The aerial robot is a mocap body (moved kinematically, Eq. 4) carrying a pinhole camera ``down``

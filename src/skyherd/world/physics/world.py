@@ -60,19 +60,28 @@ def _mujoco():
     try:
         import mujoco
     except ImportError:  # pragma: no cover - depends on the installation
-        raise SkyherdError("the mujoco backend needs the 'mujoco' package: pip install 'skyherd[physics]'") from None
+        raise SkyherdError(
+            "the mujoco backend needs the 'mujoco' package: pip install 'skyherd[physics]'"
+        ) from None
     except Exception as err:  # pragma: no cover - MuJoCo loads the OpenGL backend MUJOCO_GL names on import
-        raise SkyherdError(f"MuJoCo cannot be imported with MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r} "
-                           f"({type(err).__name__}: {err}): unset MUJOCO_GL or install that OpenGL "
-                           "library") from None
+        raise SkyherdError(
+            f"MuJoCo cannot be imported with MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r} "
+            f"({type(err).__name__}: {err}): unset MUJOCO_GL or install that OpenGL "
+            "library"
+        ) from None
     return mujoco
 
 
 class MujocoWorld(PlanarState):
     """N SCARABs on a floor in MuJoCo, with the aerial robot as a mocap body carrying a downward camera."""
 
-    def __init__(self, pose: ArrayLike, robot: DiffDrive, body: ScarabBody | None = None,
-                 aerial: ArrayLike = (0.0, 0.0, 3.0)) -> None:
+    def __init__(
+        self,
+        pose: ArrayLike,
+        robot: DiffDrive,
+        body: ScarabBody | None = None,
+        aerial: ArrayLike = (0.0, 0.0, 3.0),
+    ) -> None:
         mj = _mujoco()
         pose = np.asarray(pose, dtype=float)
         if pose.ndim != 2 or pose.shape[1] != 3:
@@ -131,8 +140,8 @@ class MujocoWorld(PlanarState):
         if not (np.all(np.isfinite(left)) and np.all(np.isfinite(right))):
             raise PhysicsError(f"non-finite wheel speeds commanded at t = {self.t:.3f} s")
         inv_r = 1.0 / self.body.wheel_radius
-        self._ctrl[2 * start:2 * stop:2] = left * inv_r
-        self._ctrl[2 * start + 1:2 * stop:2] = right * inv_r
+        self._ctrl[2 * start : 2 * stop : 2] = left * inv_r
+        self._ctrl[2 * start + 1 : 2 * stop : 2] = right * inv_r
         self._pending[start:stop] = True
         if stop == n:
             if not self._pending.all():
@@ -146,8 +155,10 @@ class MujocoWorld(PlanarState):
         k = dt / self.body.timestep
         ks = int(round(k))
         if ks < 1 or abs(k - ks) > 1e-6 * max(k, 1.0):
-            raise PhysicsError(f"the control period dt = {dt} s is not a whole number of physics steps of "
-                               f"{self.body.timestep} s (set physics.timestep to dt / k)")
+            raise PhysicsError(
+                f"the control period dt = {dt} s is not a whole number of physics steps of "
+                f"{self.body.timestep} s (set physics.timestep to dt / k)"
+            )
         return ks
 
     def set_aerial(self, position: ArrayLike) -> None:
@@ -197,18 +208,28 @@ class MujocoWorld(PlanarState):
 
     def _check(self) -> None:
         d, mj = self.data, self._mj
-        bad = [w.name.removeprefix("mjWARN_") for w in (mj.mjtWarning.mjWARN_BADQACC, mj.mjtWarning.mjWARN_BADQPOS,
-                                                         mj.mjtWarning.mjWARN_BADQVEL)
-               if d.warning[w].number > 0]
+        bad = [
+            w.name.removeprefix("mjWARN_")
+            for w in (
+                mj.mjtWarning.mjWARN_BADQACC,
+                mj.mjtWarning.mjWARN_BADQPOS,
+                mj.mjtWarning.mjWARN_BADQVEL,
+            )
+            if d.warning[w].number > 0
+        ]
         hint = " (try a smaller physics.timestep)"
         if bad or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
-            raise PhysicsError(f"the physics diverged by t = {self.t:.3f} s: non-finite state"
-                               f"{' (MuJoCo: ' + ', '.join(bad) + ')' if bad else ''}{hint}")
+            raise PhysicsError(
+                f"the physics diverged by t = {self.t:.3f} s: non-finite state"
+                f"{' (MuJoCo: ' + ', '.join(bad) + ')' if bad else ''}{hint}"
+            )
         up = self.tilt_cos()
         if np.any(up < UPRIGHT_COS):
             i = int(np.argmin(up))
-            raise PhysicsError(f"robot {i} tipped over at t = {self.t:.3f} s (leaning "
-                               f"{math.degrees(math.acos(max(-1.0, min(1.0, up[i])))):.0f} degrees){hint}")
+            raise PhysicsError(
+                f"robot {i} tipped over at t = {self.t:.3f} s (leaning "
+                f"{math.degrees(math.acos(max(-1.0, min(1.0, up[i])))):.0f} degrees){hint}"
+            )
         z = d.qpos[self._z]
         if np.any(np.abs(z) > 0.5):
             i = int(np.argmax(np.abs(z)))
