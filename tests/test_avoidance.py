@@ -12,10 +12,10 @@ from scipy.spatial import cKDTree
 
 from skyherd.abstraction.phi import jacobian
 from skyherd.aerial.admissible import PACKING_DENSITY, admissible_command, admissible_min
-from skyherd.aerial.broadcast import Broadcast
+from skyherd.transport.broadcast import Broadcast
 from skyherd.aerial.keyframes import Keyframes
 from skyherd.errors import ScenarioError
-from skyherd.ground.avoidance import (
+from skyherd.abstraction.nullspace import (
     AvoidanceConfig,
     avoidance_from_pairs,
     danger_pairs,
@@ -275,7 +275,7 @@ def test_keyframes_ease_between_keys_with_their_derivative() -> None:
 @given(seed=seeds, nf=st.integers(0, 60), nm=st.integers(0, 30))
 def test_the_third_search_finds_exactly_the_free_robots_within_rho(seed: int, nf: int, nm: int) -> None:
     """The strip search equals brute force, also for points at exactly rho and on strip boundaries."""
-    from skyherd.ground.avoidance import _free_within
+    from skyherd.abstraction.nullspace import _free_within
 
     rng = np.random.default_rng(seed)
     rho = 0.9

@@ -14,7 +14,8 @@ from click.testing import CliRunner
 from skyherd.abstraction.phi import jacobian
 from skyherd.cli import bench, cli, run, stress  # noqa: F401  (register commands)
 from skyherd.sim.scenario import load_scenario, parse_scenario
-from skyherd.sim.simulator import ShapeRaisedWarning, Simulation
+from skyherd.errors import ShapeRaisedWarning
+from skyherd.sim.simulator import Simulation
 from skyherd.sim.stress import aggregate, mse_ratio, stress_trial
 
 
@@ -162,7 +163,7 @@ def test_cli_bench_avoidance_small(tmp_path: Path) -> None:
 def test_the_simulator_applies_the_team_rule_at_the_pre_step_positions() -> None:
     """u_hat recorded by the simulator (Verlet-list sensing, block-wise driving) is the rule evaluated on
     the positions before the step, for every recorded step."""
-    from skyherd.ground.avoidance import team_avoidance
+    from skyherd.abstraction.nullspace import team_avoidance
 
     sc = crowd(49, 24.0)
     res = Simulation(sc, record_every=5).run()

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from skyherd.abstraction import abstract_state, to_covariance, velocity_field
 from skyherd.abstraction.ellipse import abstract_error
 from skyherd.abstraction.field import sigma_dot
-from skyherd.aerial.broadcast import SIZE, Broadcast, MessageError
+from skyherd.transport.broadcast import SIZE, Broadcast, MessageError
 from skyherd.aerial.controller import AbstractController, ControllerConfig, fastest_robot_speed
 from skyherd.errors import ShapeCommandError
 

@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from skyherd.abstraction import velocity_field
-from skyherd.aerial.broadcast import Broadcast
+from skyherd.transport.broadcast import Broadcast
 from skyherd.errors import ScenarioError
 from skyherd.ground import (
     DiffDrive,

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from skyherd.aerial.broadcast import SIZE, Broadcast, MessageError
+from skyherd.transport.broadcast import SIZE, Broadcast, MessageError
 from skyherd.errors import ScenarioError
 from skyherd.ground.controller import ground_command
 from skyherd.runtime.faults import JUNK, converged_mask, parse_fault, time_to_converge
@@ -282,7 +282,7 @@ def test_process_commands_turn_bad_options_into_one_line(args, why):
 
 
 def test_decide_adds_avoidance_from_the_robots_own_view():
-    from skyherd.ground.avoidance import team_avoidance
+    from skyherd.abstraction.nullspace import team_avoidance
     from skyherd.runtime.robot import load_avoidance
 
     sc = load_scenario("waypoints")

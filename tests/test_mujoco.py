@@ -20,7 +20,7 @@ except Exception as err:  # ImportError, or an OpenGL backend named by MUJOCO_GL
     )
 
 from skyherd.errors import ScenarioError
-from skyherd.ground.robot import SCARAB, DiffDrive
+from skyherd.model.diffdrive import SCARAB, DiffDrive
 from skyherd.sim.output import write_run
 from skyherd.sim.scenario import load_scenario, parse_scenario
 from skyherd.sim.simulator import Simulation

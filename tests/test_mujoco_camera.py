@@ -19,7 +19,7 @@ pytest.importorskip("cv2", reason="the camera estimator needs OpenCV (skyherd[ca
 from skyherd.aerial.perception.camera import CameraConfig, camera_pose
 from skyherd.aerial.perception.markers import MarkerConfig, MarkerRenderer, SensorConfig, detect
 from skyherd.errors import ScenarioError
-from skyherd.ground.robot import SCARAB
+from skyherd.model.diffdrive import SCARAB
 from skyherd.sim.scenario import load_scenario, parse_scenario
 from skyherd.world.physics import MujocoWorld
 from skyherd.world.physics.camera import (

@@ -21,7 +21,7 @@ import pytest
 
 zenoh = pytest.importorskip("zenoh")
 
-from skyherd.aerial.broadcast import Broadcast  # noqa: E402
+from skyherd.transport.broadcast import Broadcast  # noqa: E402
 from skyherd.cli.processes import resolve_scenario  # noqa: E402
 from skyherd.ground.controller import ground_command  # noqa: E402
 from skyherd.ground.motor import wheels_to_unicycle  # noqa: E402

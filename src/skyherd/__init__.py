@@ -5,9 +5,10 @@ every ground robot computes its own wheel speeds from its own pose and that mess
 """
 
 from skyherd.abstraction import abstract_state, velocity_field
-from skyherd.aerial import AbstractController, Broadcast, ControllerConfig, Sinusoid, Waypoints
+from skyherd.aerial import AbstractController, ControllerConfig, Sinusoid, Waypoints
 from skyherd.errors import ScenarioError, ShapeCommandError, SkyherdError, TeamStateError
-from skyherd.ground import SCARAB, DiffDrive, GroundRobot, ground_command
+from skyherd.ground import SCARAB, DiffDrive, GroundConfig, GroundRobot, robot_step
+from skyherd.transport.broadcast import Broadcast
 
 __version__ = "0.1.0"
 
@@ -25,6 +26,7 @@ __all__ = [
     "TeamStateError",
     "Waypoints",
     "abstract_state",
-    "ground_command",
+    "robot_step",
+    "GroundConfig",
     "velocity_field",
 ]

@@ -99,3 +99,14 @@ def velocity_field_lyapunov(q: ArrayLike, a: ArrayLike, a_dot: ArrayLike) -> NDA
     """u~ by the covariance (Lyapunov) form; equal to ``velocity_field`` wherever s1 != s2."""
     mu_dot, mat = lyapunov_field_matrix(a, a_dot)
     return apply_field(q, np.asarray(a)[MU], mu_dot, mat)
+
+
+def noncompressive_part(mat: ArrayLike) -> NDArray[np.float64]:
+    """A_+: the symmetric 2 x 2 field matrix with its negative eigenvalues set to zero.
+
+    For every vector x, x^T A_+ x >= 0, and A_+ = A where A is already positive semi-definite.
+    """
+    mat = np.asarray(mat, dtype=float)
+    sym = 0.5 * (mat + mat.T)
+    lam, vec = np.linalg.eigh(sym)
+    return (vec * np.maximum(lam, 0.0)) @ vec.T

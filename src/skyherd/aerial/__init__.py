@@ -2,7 +2,6 @@
 trajectory with the abstract controller (Eq. 20), broadcasts one constant-size message, and flies above
 the team's mean (Eq. 4, Section IV-C). It never addresses a single ground robot."""
 
-from skyherd.aerial.broadcast import Broadcast
 from skyherd.aerial.controller import AbstractController, ControllerConfig, fastest_robot_speed
 from skyherd.aerial.estimator import Estimate, Estimator, Observation, TruthEstimator
 from skyherd.aerial.flight import AerialRobot, FlightConfig
@@ -11,7 +10,6 @@ from skyherd.aerial.trajectory import Sinusoid, Trajectory, Waypoints
 __all__ = [
     "AbstractController",
     "AerialRobot",
-    "Broadcast",
     "ControllerConfig",
     "Estimate",
     "Estimator",

@@ -9,27 +9,25 @@ altitude the policy of Section IV-C chooses (Eq. 4).
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from skyherd.aerial.admissible import admissible_command
 from skyherd.aerial.controller import AbstractController
-from skyherd.aerial.estimator import Estimate, Estimator, Observation, make_estimator
-from skyherd.aerial.flight import AerialRobot
-from skyherd.aerial.perception import make_altitude_policy
-from skyherd.ground.robot import DiffDrive
-
-if TYPE_CHECKING:
-    from skyherd.sim.scenario import Scenario
+from skyherd.aerial.estimator import Estimate, Estimator, Observation, TruthEstimator
+from skyherd.aerial.flight import AerialRobot, FlightConfig
+from skyherd.aerial.perception.altitude import AltitudePolicy
+from skyherd.aerial.trajectory import Trajectory
+from skyherd.errors import ShapeRaisedWarning
 
 Array = NDArray[np.float64]
 
 
-class ShapeRaisedWarning(UserWarning):
-    """The operator commanded a shape too small for the team; the aerial robot raised it."""
+def _no_yaw(_t: float) -> float:
+    return 0.0
 
 
 @dataclass(frozen=True)
@@ -52,19 +50,32 @@ class AerialDecision:
 
 
 class AerialAgent:
-    """Estimation, planning, the abstract controller and the flight law of one aerial robot."""
+    """Estimation, planning, the abstract controller and the flight law of one aerial robot.
 
-    def __init__(self, scenario: Scenario, robot: DiffDrive, estimator: Estimator | None = None) -> None:
-        self.scenario = scenario
-        self.trajectory = scenario.build_trajectory(robot)
-        self.controller = AbstractController(scenario.controller.build(robot))
-        self.estimator: Estimator = estimator or make_estimator(
-            scenario.estimator, scenario=scenario, robot=robot
-        )
-        self.altitude = make_altitude_policy(scenario)
-        """Section IV-C's z_des(a) policy, or None for the aerial section's fixed z_des."""
-        self.flight = AerialRobot(scenario.aerial.build())
-        self.packing_radius = scenario.packing_radius(robot) if scenario.avoidance.packing_bound else None
+    Built from its parts (``skyherd.sim.compose.build_agent`` makes them from a scenario): the operator's
+    trajectory a_des(t), the abstract controller, the estimator, the flight law, the altitude policy (None:
+    the flight config's fixed z_des), the packing radius of the shape bound (None: no bound) and the
+    aerial robot's yaw over time.
+    """
+
+    def __init__(
+        self,
+        trajectory: Trajectory,
+        controller: AbstractController,
+        estimator: Estimator | None = None,
+        flight: FlightConfig | None = None,
+        altitude: AltitudePolicy | None = None,
+        packing_radius: float | None = None,
+        yaw: Callable[[float], float] | None = None,
+    ) -> None:
+        self.trajectory = trajectory
+        self.controller = controller
+        self.estimator: Estimator = estimator if estimator is not None else TruthEstimator()
+        self.altitude = altitude
+        """Section IV-C's z_des(a) policy, or None for the flight config's fixed z_des."""
+        self.flight = AerialRobot(flight if flight is not None else FlightConfig())
+        self.packing_radius = packing_radius
+        self.yaw: Callable[[float], float] = yaw if yaw is not None else _no_yaw
         self.shape_raised = 0
         """Control periods in which the commanded shape was below the packing bound and was raised."""
 
@@ -72,12 +83,18 @@ class AerialAgent:
     def position(self) -> Array:
         return self.flight.position
 
+    def observation(self, t: float, q: Array, heading: Array | None = None) -> Observation:
+        """What this aerial robot's sensors are offered of reference points q (and headings) at time t."""
+        return Observation(t, q, self.flight.position, heading=heading, aerial_yaw=self.yaw(t))
+
     def decide(self, t: float, q: Array, heading: Array | None = None) -> AerialDecision:
         """Observe the reference points q (and headings, for a camera's markers) at time t; return the broadcast."""
-        yaw = self.scenario.perception.aerial_yaw(t)
-        est = self.estimator.estimate(
-            Observation(t, q, self.flight.position, heading=heading, aerial_yaw=yaw)
-        )
+        return self.decide_on(self.observation(t, q, heading))
+
+    def decide_on(self, obs: Observation) -> AerialDecision:
+        """Estimate a from an observation, read a_des(t), bound the shape, and compute the broadcast."""
+        t, yaw = obs.t, obs.aerial_yaw
+        est = self.estimator.estimate(obs)
         a_des, a_dot_des = self.trajectory(t)
         a_des, a_dot_des = np.asarray(a_des, dtype=float), np.asarray(a_dot_des, dtype=float)
         if not np.all(np.isfinite(est.a)):  # nothing seen yet (a camera beside the team): hold the team still

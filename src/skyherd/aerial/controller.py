@@ -18,36 +18,55 @@ deviations of its mean along each axis.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal
+import math
+from dataclasses import dataclass, replace
+from typing import Annotated, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from pydantic import ConfigDict, Field
 
 from skyherd.abstraction.ellipse import MU, S1, S2, THETA, abstract_error, rotation, to_covariance
 from skyherd.abstraction.field import field_matrix, sigma_dot
-from skyherd.errors import ShapeCommandError
+from skyherd.errors import ScenarioError, ShapeCommandError
+from skyherd.model.diffdrive import SCARAB, DiffDrive
 
 ControllerForm = Literal["abstract", "covariance"]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Gains K = diag(k_mu, k_mu, k_theta, k_s, k_s), the form, and the speed bound."""
+    """Gains K = diag(k_mu, k_mu, k_theta, k_s, k_s), the form, the speed bound, and the form in which every
+    ground robot evaluates the field (``law``; the scenario's ``[controller]`` section).
 
-    k_mu: float = 2.0
-    k_theta: float = 2.0
-    k_s: float = 2.0
+    ``speed_limit``: the largest speed asked of any robot (m/s); ``"auto"`` is the robot's
+    ``reference_speed_max`` (resolved by ``resolved(robot_speed)``), None no bound.
+    """
+
+    __pydantic_config__: ClassVar[ConfigDict] = ConfigDict(extra="forbid")
+
+    k_mu: Positive = 2.0
+    k_theta: Positive = 2.0
+    k_s: Positive = 2.0
     form: ControllerForm = "covariance"
-    speed_limit: float | None = None
-    extent_sigmas: float = 2.5
+    law: Literal["lyapunov", "eq11"] = "lyapunov"
+    speed_limit: Positive | Literal["auto"] | None = None
+    extent_sigmas: Positive = 2.5
 
     def __post_init__(self) -> None:
-        for name in ("k_mu", "k_theta", "k_s"):
-            if not getattr(self, name) > 0:
-                raise ShapeCommandError(f"controller.{name} must be positive (K positive definite)")
+        for name in ("k_mu", "k_theta", "k_s", "extent_sigmas"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ScenarioError(
+                    f"controller.{name} must be a positive number (K positive definite), got {value!r}"
+                )
         if self.form not in ("abstract", "covariance"):
-            raise ShapeCommandError(f"controller.form must be 'abstract' or 'covariance', got {self.form!r}")
+            raise ScenarioError(f"controller.form must be 'abstract' or 'covariance', got {self.form!r}")
+
+    def resolved(self, robot_speed: float) -> ControllerConfig:
+        """This config with ``speed_limit = "auto"`` replaced by ``robot_speed``."""
+        return replace(self, speed_limit=robot_speed) if self.speed_limit == "auto" else self
 
     @property
     def gains(self) -> NDArray[np.float64]:
@@ -92,8 +111,8 @@ def covariance_to_a_dot(
 class AbstractController:
     """Eq. 20 (or its covariance form): (a_est, a_des, a_dot_des) -> (a, a_dot) to broadcast."""
 
-    def __init__(self, config: ControllerConfig | None = None) -> None:
-        self.config = config or ControllerConfig()
+    def __init__(self, config: ControllerConfig | None = None, robot: DiffDrive = SCARAB) -> None:
+        self.config = (config or ControllerConfig()).resolved(robot.reference_speed_max)
 
     def command(
         self, a_est: ArrayLike, a_des: ArrayLike, a_dot_des: ArrayLike
@@ -121,7 +140,7 @@ class AbstractController:
             mu_dot = a_dot_des[MU] + cfg.k_mu * (mu_des - mu)
             sig_dot = sigma_dot(a_des, a_dot_des) + cfg.k_s * (sig_des - sig)
             a_out, a_dot = covariance_to_a_dot(a_est, mu_dot, sig_dot)
-        if cfg.speed_limit is not None:
+        if isinstance(cfg.speed_limit, float | int):
             fastest = fastest_robot_speed(a_out, a_dot, cfg.extent_sigmas)
             if fastest > cfg.speed_limit:
                 a_dot = a_dot * (cfg.speed_limit / fastest)

@@ -3,17 +3,23 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Annotated, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from pydantic import ConfigDict, Field
+
+Positive = Annotated[float, Field(gt=0)]
 
 
 @dataclass(frozen=True)
 class FlightConfig:
     """Gains (k_x, k_y, k_z) > 0, the altitude z_des (m) and the start position."""
 
-    gains: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    z_des: float = 3.0
+    __pydantic_config__: ClassVar[ConfigDict] = ConfigDict(extra="forbid")
+
+    gains: tuple[Positive, Positive, Positive] = (1.0, 1.0, 1.0)
+    z_des: Positive = 3.0
     start: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 

@@ -8,8 +8,8 @@ import click
 
 from skyherd.cli import cli
 from skyherd.cli.common import console, fmt, mse_table, progress_bar
-from skyherd.sim.output import write_run
-from skyherd.sim.scenario import Scenario, builtin_names, load_scenario, parse_scenario
+from skyherd.sim.artifacts import write_run
+from skyherd.sim.scenario import Scenario, builtin_names, load_scenario
 from skyherd.sim.simulator import Simulation
 
 
@@ -26,53 +26,20 @@ def scenario_from_options(
     dt: float | None = None,
 ) -> Scenario:
     """SCENARIO (a built-in name, or a file) with the command line's overrides, validated again."""
-    return with_options(
-        load_scenario(spec),
+    return load_scenario(spec).override(
+        {
+            "seed": seed,
+            "robots": robots,
+            "duration": duration,
+            "controller.form": controller,
+            "controller.law": law,
+            "robot.v_min": v_min,
+            "backend": backend,
+            "estimator": estimator,
+            "dt": dt,
+        },
         f"{spec} with command-line options",
-        seed=seed,
-        robots=robots,
-        duration=duration,
-        controller=controller,
-        law=law,
-        v_min=v_min,
-        backend=backend,
-        estimator=estimator,
-        dt=dt,
     )
-
-
-def with_options(
-    sc: Scenario,
-    source: str,
-    *,
-    seed: int | None = None,
-    robots: int | None = None,
-    duration: float | None = None,
-    controller: str | None = None,
-    law: str | None = None,
-    v_min: float | None = None,
-    backend: str | None = None,
-    estimator: str | None = None,
-    dt: float | None = None,
-) -> Scenario:
-    """A copy of ``sc`` with the options that are not None applied (``controller`` is controller.form)."""
-    data = sc.model_dump()
-    top = {
-        "seed": seed,
-        "robots": robots,
-        "duration": duration,
-        "backend": backend,
-        "estimator": estimator,
-        "dt": dt,
-    }
-    data.update({k: v for k, v in top.items() if v is not None})
-    if controller is not None:
-        data["controller"]["form"] = controller
-    if law is not None:
-        data["controller"]["law"] = law
-    if v_min is not None:
-        data["robot"]["v_min"] = v_min
-    return parse_scenario(data, source)
 
 
 @cli.command()
@@ -167,27 +134,20 @@ def run(
     the paper's two way-points).
     """
     sc = scenario_from_options(scenario, seed, robots, duration, controller, law, v_min, backend, estimator)
-    if render_camera:
-        data = sc.model_dump()
-        data["physics"]["render_camera"] = True
-        sc = parse_scenario(data, f"{scenario} with --render-camera")
-    if no_avoidance or avoidance_method is not None:
-        data = sc.model_dump()
-        if no_avoidance:
-            data["avoidance"]["enabled"] = False
-        if avoidance_method is not None:
-            data["avoidance"]["method"] = avoidance_method
-        sc = parse_scenario(data, f"{scenario} with avoidance options")
+    sc = sc.override(
+        {
+            "physics.render_camera": True if render_camera else None,
+            "avoidance.enabled": False if no_avoidance else None,
+            "avoidance.method": avoidance_method,
+        },
+        f"{scenario} with command-line options",
+    )
     out = out or Path("runs") / sc.name
     sim = Simulation(sc, record_every=record_every)
     with progress_bar(f"{sc.name}: {sc.robots} robots", sc.steps) as advance:
         result = sim.run(progress=advance)
     with console.status("writing figures" if figures else "writing"):
         paths = write_run(result, out, figures=figures, animation=animation)
-        if figures and sc.estimator != "truth":
-            from skyherd.viz.camera_figures import write_estimation_figures
-
-            paths[-1:-1] = write_estimation_figures(result, out)
     s = result.summary
     console.print(mse_table(s, f"{sc.name}: {sc.robots} robots, {sc.duration:g} s, seed {sc.seed}"))
     console.print(

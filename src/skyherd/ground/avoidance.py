@@ -1,390 +1,36 @@
-"""Collision avoidance in the null space of d phi, from triads of robots (Section III-B, Eqs. 12-19).
+"""One robot's avoidance from its own view (Section III-B): the triad rule of
+``skyherd.abstraction.nullspace`` run on the robot's reference point and the anonymous positions it senses.
 
-Each robot adds u^_i to its abstract term u~_i (Eqs. 15-16). u^ is a sum of triad motions
-u_i = lambda (q_j - q_k), u_j = lambda (q_k - q_i), u_k = lambda (q_i - q_j) (Eqs. 13-14), each of which
-leaves the team's mean and covariance unchanged for any N (MATH.md section 3), so avoidance never
-disturbs the abstract state. The paper builds one triad; for large teams it leaves the decomposition
-open. This module's rule, which every robot applies to what it senses and nothing else:
-
-1. **Danger** (Eq. 12): a pair is in danger when |q_i - q_j| < D = 2 epsilon + delta. The triads act
-   ahead of it, on every pair *near*: closer than the reach R = D + ``lookahead``. A robot with no neighbour
-   near is *free*.
-2. **Which pairs act.** Every near pair has the key (|q_ij|^2, m_x, m_y), m its midpoint, compared
-   lexicographically (closest first). A pair *acts* when its key is the smallest among all near pairs
-   that touch i, j, or a robot near i or j. So no two acting pairs share a robot or are near each other's
-   robots.
-3. **Which third.** Among the *free* robots within rho of the midpoint and at least
-   R + ``third_clearance`` from both i and j (the triad shortens one of the third's sides as it widens
-   the pair), the third k is the one with the largest |(q_j - q_i) . (m - q_k)|: the separation rate of
-   MATH.md section 4 is lambda (|q_i - q_k|^2 - |q_j - q_k|^2) = 2 lambda (q_i - q_j) . (m - q_k). Ties
-   go to the smallest (x, y). No such free robot off the bisector: the pair does not act.
-4. **lambda**: the magnitude of Eq. 19 with R in place of 2 eps + delta, alpha 2 eps / R (R / |q_ij| - 1),
-   with the sign of |q_i - q_k|^2 - |q_j - q_k|^2, which makes (u^_i - u^_j) . (q_i - q_j) >= 0 (Eq. 18).
-5. **No harm to other pairs** (Eq. 17 for the whole neighbourhood): if the triad would bring i or j closer
-   to any other robot near it, lambda = 0. That robot moves by no other triad (rule 2) and the third is
-   free, so no near pair (and so no pair in danger) is ever brought closer by u^.
-6. **Speed cap**: |lambda| is reduced so that no member of the triad gets more than ``speed_cap`` from it.
-
-Every quantity in the rule depends only on positions within ``required_sensing_radius`` of the robot that
-uses it (5 R with the default rho = 2 R), and every member of a triad evaluates the same formulas on the
-same numbers, so all three agree on the triad and on lambda bit for bit. ``robot_avoidance`` runs the rule
-on one robot's own view; ``team_avoidance`` on the whole team at once; they agree robot by robot.
-
-The abstract term needs limiting too (Eq. 15 with authority): no null-space motion can separate a packed
-cluster that the abstract field compresses (the triads conserve the sum of squared distances). A robot in
-danger (closer than D to a neighbour; not merely near) therefore keeps only the non-compressive part of
-the field, u~_i = mu_dot + A_+ (q_i - mu), with
-A_+ the positive semi-definite part of the symmetric field matrix A (``noncompressive_part``): between two
-robots in danger the abstract term then gives (u~_i - u~_j) . q_ij = q_ij^T A_+ q_ij >= 0.
+``SensedNeighbours`` is what a robot's range sensor (or the tracker, in the runtime) reports; it is one
+kind of ``Neighbourhood`` that ``robot_step`` accepts. The simulator hands ``robot_step`` another kind, the
+same rule evaluated once for the whole team (``skyherd.sim.team.TeamView``); a test checks that the two
+agree robot by robot.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
-from skyherd.errors import ScenarioError
+from skyherd.abstraction.nullspace import AvoidanceConfig, avoidance_from_pairs, near_pairs
 
 Array = NDArray[np.float64]
-Method = Literal["triads", "repulsion"]
 
 
-@dataclass(frozen=True)
-class AvoidanceConfig:
-    """Parameters of the avoidance rule (module docstring).
-
-    ``epsilon`` is the robot's disc radius r + L, ``delta`` the safety margin of Eq. 12, ``lookahead`` how
-    far beyond D = 2 eps + delta the triads act (m; default delta), ``alpha`` the
-    gain of Eq. 19 (1/s), ``third_radius`` rho (default 2 R), ``third_clearance`` how far beyond R the third
-    must be from both robots of the pair (m), ``sensing_radius`` the radius within which
-    a robot senses its neighbours (default: the smallest that the rule needs), ``speed_cap`` the largest
-    speed one triad gives one robot (m/s). ``method = "repulsion"`` is the baseline: plain pairwise
-    repulsion with the same gain, not in the null space.
-    """
-
-    epsilon: float = 0.20
-    delta: float = 0.05
-    alpha: float = 1.0
-    third_radius: float | None = None
-    sensing_radius: float | None = None
-    speed_cap: float = 0.1
-    method: Method = "triads"
-    third_clearance: float = 0.02
-    lookahead: float | None = None
-
-    def __post_init__(self) -> None:
-        if self.lookahead is not None and not self.lookahead >= 0:
-            raise ScenarioError(f"avoidance.lookahead must be non-negative, got {self.lookahead!r}")
-        if not self.third_clearance >= 0:
-            raise ScenarioError(
-                f"avoidance.third_clearance must be non-negative, got {self.third_clearance!r}"
-            )
-        for name in ("epsilon", "alpha", "speed_cap"):
-            if not getattr(self, name) > 0:
-                raise ScenarioError(f"avoidance.{name} must be positive, got {getattr(self, name)!r}")
-        if not self.delta >= 0:
-            raise ScenarioError(f"delta must be non-negative, got {self.delta!r}")
-        if self.third_radius is not None and not self.third_radius > 0:
-            raise ScenarioError(f"avoidance.third_radius must be positive, got {self.third_radius!r}")
-        if self.method not in ("triads", "repulsion"):
-            raise ScenarioError(f"avoidance.method must be 'triads' or 'repulsion', got {self.method!r}")
-        if self.sensing_radius is not None and self.sensing_radius < self.required_sensing_radius:
-            raise ScenarioError(
-                f"avoidance.sensing_radius {self.sensing_radius:g} m is too short: the triad rule needs "
-                f"every robot to sense at least {self.required_sensing_radius:.4g} m "
-                f"(max(3 R, rho + 2.5 R, 2 rho + R) with R = {self.reach:g} m, rho = {self.rho:g} m)"
-            )
-
-    @property
-    def danger(self) -> float:
-        """D = 2 epsilon + delta (Eq. 12)."""
-        return 2 * self.epsilon + self.delta
-
-    @property
-    def reach(self) -> float:
-        """R = D + lookahead: the triads act on every pair closer than R."""
-        return self.danger + (self.delta if self.lookahead is None else self.lookahead)
-
-    @property
-    def rho(self) -> float:
-        """Radius around a pair's midpoint in which its third is chosen."""
-        return 2.0 * self.reach if self.third_radius is None else self.third_radius
-
-    @property
-    def required_sensing_radius(self) -> float:
-        """The reach of the rule: max(3 R, rho + 2.5 R, 2 rho + R) (see ``robot_avoidance``)."""
-        d, rho = self.reach, self.rho
-        return max(3 * d, rho + 2.5 * d, 2 * rho + d)
-
-    @property
-    def radius(self) -> float:
-        """The sensing radius in use."""
-        return self.required_sensing_radius if self.sensing_radius is None else self.sensing_radius
-
-
-@dataclass(frozen=True)
-class AvoidanceResult:
-    """u^ (N, 2), which robots are in danger (closer than D to a neighbour, Eq. 12) (N,), and the triads
-    that acted: (T, 3) indices (i, j, k) with their lambdas (T,)."""
-
-    u_hat: Array
-    danger: NDArray[np.bool_]
-    triads: NDArray[np.int64]
-    lam: Array
-
-
-def triad_gain(dist: ArrayLike, config: AvoidanceConfig) -> Array:
-    """|lambda| of Eq. 19 with the reach R for 2 eps + delta: alpha 2 eps / R (R / d - 1), zero from R on."""
-    dist = np.asarray(dist, dtype=float)
-    eps2, big = 2 * config.epsilon, config.reach
-    return np.maximum(config.alpha * (eps2 / big) * (big / dist - 1.0), 0.0)
-
-
-def noncompressive_part(mat: ArrayLike) -> Array:
-    """A_+: the symmetric 2 x 2 field matrix with its negative eigenvalues set to zero.
-
-    For every vector x, x^T A_+ x >= 0, and A_+ = A where A is already positive semi-definite.
-    """
-    mat = np.asarray(mat, dtype=float)
-    sym = 0.5 * (mat + mat.T)
-    lam, vec = np.linalg.eigh(sym)
-    return (vec * np.maximum(lam, 0.0)) @ vec.T
-
-
-def danger_pairs(q: Array, config: AvoidanceConfig) -> NDArray[np.int64]:
-    """All pairs (i, j), i < j, with |q_i - q_j|^2 < D^2 (in danger, Eq. 12), by a k-d tree."""
-    pairs = cKDTree(q).query_pairs(config.danger, output_type="ndarray")
-    return _exact(q[:, 0], q[:, 1], pairs.astype(np.int64, copy=False), config.danger)
-
-
-def near_pairs(q: Array, config: AvoidanceConfig) -> NDArray[np.int64]:
-    """All pairs (i, j), i < j, with |q_i - q_j|^2 < R^2 (the triads' input), by a k-d tree."""
-    pairs = cKDTree(q).query_pairs(config.reach, output_type="ndarray")
-    return _exact(q[:, 0], q[:, 1], pairs.astype(np.int64, copy=False), config.reach)
-
-
-def _exact(x: Array, y: Array, pairs: NDArray[np.int64], radius: float) -> NDArray[np.int64]:
-    """The pairs whose squared distance, computed as the rule computes it, is below radius^2."""
-    i, j = pairs[:, 0], pairs[:, 1]
-    dx = x[j] - x[i]
-    dy = y[j] - y[i]
-    return pairs[dx * dx + dy * dy < radius * radius]
-
-
-def _lexmin_at(n: int, idx: NDArray[np.int64], src: NDArray[np.int64], keys: list[Array]) -> list[Array]:
-    """Per index in [0, n), the lexicographically smallest key tuple among the entries with that index
-    (+inf where there are none), one array per key component. Entry e has index idx[e] and the key
-    (keys[0][src[e]], keys[1][src[e]], ...); later components are only compared among entries tied so far.
-    """
-    out = []
-    sel: NDArray[np.int64] | None = None
-    for key in keys:
-        r = np.full(n, np.inf)
-        if sel is None:
-            vals = key[src]
-            np.minimum.at(r, idx, vals)
-            sel = np.flatnonzero(vals == r[idx])
-        else:
-            ii, vals = idx[sel], key[src[sel]]
-            np.minimum.at(r, ii, vals)
-            sel = sel[vals == r[ii]]
-        out.append(r)
-    return out
-
-
-def avoidance_from_pairs(
-    q: ArrayLike, pairs: ArrayLike, config: AvoidanceConfig, exact: bool = False
-) -> AvoidanceResult:
-    """The rule of the module docstring, for all robots q (N, 2) given the near pairs (E, 2).
-
-    ``pairs`` may hold extra pairs (they are filtered by the exact distance test, unless ``exact`` says
-    they already were, by the same formula) but must contain every pair closer than R, each once.
-    """
-    q = np.asarray(q, dtype=float)
-    n = q.shape[0]
-    x, y = np.ascontiguousarray(q[:, 0]), np.ascontiguousarray(q[:, 1])
-    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
-    if not exact:
-        pairs = _exact(x, y, pairs, config.reach)
-    i, j = pairs[:, 0], pairs[:, 1]
-    u_hat = np.zeros((n, 2))
-    if pairs.shape[0] == 0:
-        return AvoidanceResult(u_hat, np.zeros(n, dtype=bool), np.empty((0, 3), np.int64), np.empty(0))
-    xi, yi, xj, yj = x[i], y[i], x[j], y[j]
-    dx = xj - xi
-    dy = yj - yi
-    d2 = dx * dx + dy * dy
-    danger = np.zeros(n, dtype=bool)
-    close = d2 < config.danger * config.danger
-    danger[i[close]] = True
-    danger[j[close]] = True
-    none = AvoidanceResult(u_hat, danger, np.empty((0, 3), np.int64), np.empty(0))
-    if config.method == "repulsion":
-        return _repulsion(n, i, j, dx, dy, d2, danger, config)
-
-    # rule 2: pairs whose key is the smallest of their two-hop neighbourhood
-    near = np.zeros(n, dtype=bool)
-    near[i] = True
-    near[j] = True
-    free = np.flatnonzero(~near)
-    if free.size == 0:
-        return none
-    mx = 0.5 * (xi + xj)
-    my = 0.5 * (yi + yj)
-    keys = [d2, mx, my]
-    e_all = np.arange(pairs.shape[0])
-    r1 = _lexmin_at(n, np.concatenate([i, j]), np.concatenate([e_all, e_all]), keys)
-    near_idx = np.flatnonzero(near)
-    r2 = _lexmin_at(n, np.concatenate([near_idx, i, j]), np.concatenate([near_idx, j, i]), r1)
-    act = np.flatnonzero((d2 == r2[0][i]) & (d2 == r2[0][j]))
-    for key, r in zip(keys[1:], r2[1:]):
-        ka = key[act]
-        act = act[(ka == r[i[act]]) & (ka == r[j[act]])]
-    if act.size == 0:
-        return none
-
-    # rule 3: the third, among the free robots within rho of the midpoint
-    ai, aj = i[act], j[act]
-    amx, amy = mx[act], my[act]
-    a_of, k_of = _free_within(x[free], y[free], amx, amy, config.rho)
-    k_of = free[k_of]
-    cx, cy = x[k_of], y[k_of]
-    # the third must stay clear of both: the triad shortens one of its sides as it widens the pair
-    clear = (config.reach + config.third_clearance) ** 2
-    pi_, pj_ = ai[a_of], aj[a_of]
-    room = (x[pi_] - cx) ** 2 + (y[pi_] - cy) ** 2 >= clear
-    room &= (x[pj_] - cx) ** 2 + (y[pj_] - cy) ** 2 >= clear
-    a_of, k_of, cx, cy = a_of[room], k_of[room], cx[room], cy[room]
-    score = np.abs(dx[act][a_of] * (amx[a_of] - cx) + dy[act][a_of] * (amy[a_of] - cy))
-    # per acting pair, the largest score, then the smallest x, then the smallest y (one robot: free
-    # robots are never at the same point)
-    rec = np.arange(a_of.size)
-    best = _lexmin_at(act.size, a_of, rec, [-score, cx, cy])
-    win = rec[(-score == best[0][a_of]) & (cx == best[1][a_of]) & (cy == best[2][a_of])]
-    ok = np.zeros(act.size, dtype=bool)
-    ak = np.zeros(act.size, dtype=np.int64)
-    ok[a_of[win]] = score[win] > 0
-    ak[a_of[win]] = k_of[win]
-
-    # rule 4: lambda of Eq. 19 with the sign of Eq. 18
-    kx, ky = x[ak], y[ak]
-    xa, ya, xb, yb = x[ai], y[ai], x[aj], y[aj]
-    g = ((xa - kx) ** 2 + (ya - ky) ** 2) - ((xb - kx) ** 2 + (yb - ky) ** 2)
-    ok &= g != 0
-    lam = np.sign(g) * triad_gain(np.sqrt(d2[act]), config)
-    wi = np.column_stack([xb - kx, yb - ky])
-    wj = np.column_stack([kx - xa, ky - ya])
-    wk = np.column_stack([xa - xb, ya - yb])
-
-    # rule 5: no other pair in danger with i or j is brought closer
-    member = np.full(n, -1, dtype=np.int64)
-    member[ai] = np.arange(act.size)
-    member[aj] = np.arange(act.size)
-    blocked = np.zeros(act.size, dtype=bool)
-    is_act = np.zeros(pairs.shape[0], dtype=bool)
-    is_act[act] = True
-    w_of = np.zeros((n, 2))
-    w_of[ai], w_of[aj] = wi, wj
-    for end, other, sgn in ((i, j, 1.0), (j, i, -1.0)):
-        t = member[end]
-        hit = np.flatnonzero((t >= 0) & ~is_act)
-        if hit.size:
-            e, tt = end[hit], t[hit]
-            # d/dt |q_end - q_other|^2 / 2 = u_end . (q_end - q_other), with q_end - q_other = -sgn (dx, dy)
-            rate = lam[tt] * (w_of[e, 0] * (-sgn * dx[hit]) + w_of[e, 1] * (-sgn * dy[hit]))
-            blocked[tt[rate < 0]] = True
-    ok &= ~blocked
-
-    # rule 6: speed cap
-    reach = np.abs(lam) * np.sqrt(np.maximum.reduce([(w * w).sum(axis=1) for w in (wi, wj, wk)]))
-    lam = lam * np.minimum(1.0, config.speed_cap / np.maximum(reach, 1e-300))
-    lam = np.where(ok, lam, 0.0)
-    keep = np.flatnonzero(ok & (lam != 0))
-    if keep.size == 0:
-        return none
-    lam, ai, aj, ak = lam[keep], ai[keep], aj[keep], ak[keep]
-    wi, wj, wk = wi[keep], wj[keep], wk[keep]
-    idx = np.concatenate([ai, aj, ak])
-    for c in range(2):
-        vals = np.concatenate([lam * wi[:, c], lam * wj[:, c], lam * wk[:, c]])
-        u_hat[:, c] = np.bincount(idx, weights=vals, minlength=n)
-    return AvoidanceResult(u_hat, danger, np.column_stack([ai, aj, ak]), lam)
-
-
-def _free_within(
-    fx: Array, fy: Array, mx: Array, my: Array, rho: float
-) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Every (midpoint, free robot) with |free - midpoint|^2 < rho^2, as two index arrays.
-
-    The free robots are sorted by (strip of width rho in x, y); a midpoint's candidates are the free robots
-    of its own strip and the two beside it whose y is within rho of its own (two binary searches per
-    strip), and the exact test keeps those closer than rho. A sort and searches: cheaper than building
-    k-d trees over both sets at every step.
-    """
-    if fx.size == 0 or mx.size == 0:
-        return np.empty(0, np.int64), np.empty(0, np.int64)
-    x0 = min(float(fx.min()), float(mx.min()))
-    y0 = min(float(fy.min()), float(my.min()))
-    span = max(float(fy.max()), float(my.max())) - y0 + 4.0 * rho + 1.0
-    fcx = np.floor((fx - x0) / rho)
-    key = fcx * span + (fy - y0)
-    order = np.argsort(key)
-    skey = key[order]
-    mcx = np.floor((mx - x0) / rho)
-    # the keys round at about 1e-16 of their size; the window is padded far beyond that; the exact test
-    # decides
-    pad = 1e-6 + 1e-12 * span * (float(max(fcx.max(), mcx.max())) + 2.0)
-    probe = ((mcx[None, :] + np.array([-1.0, 0.0, 1.0])[:, None]) * span + (my - y0)[None, :]).ravel()
-    lo = np.searchsorted(skey, probe - (rho + pad), "left")
-    hi = np.searchsorted(skey, probe + (rho + pad), "right")
-    cnt = hi - lo
-    total = int(cnt.sum())
-    idx = np.repeat(lo - (np.cumsum(cnt) - cnt), cnt) + np.arange(total)
-    a_of = np.repeat(np.tile(np.arange(mx.size, dtype=np.int64), 3), cnt)
-    k_of = order[idx].astype(np.int64, copy=False)
-    ddx = fx[k_of] - mx[a_of]
-    ddy = fy[k_of] - my[a_of]
-    inside = ddx * ddx + ddy * ddy < rho * rho
-    return a_of[inside], k_of[inside]
-
-
-def _repulsion(
-    n: int,
-    i: NDArray[np.int64],
-    j: NDArray[np.int64],
-    dx: Array,
-    dy: Array,
-    d2: Array,
-    danger: NDArray[np.bool_],
-    config: AvoidanceConfig,
-) -> AvoidanceResult:
-    """Baseline: u^_i = sum_j lambda(|q_ij|) (q_i - q_j), lambda of Eq. 19, capped at ``speed_cap``.
-
-    It separates every pair in danger but is not in the null space of d phi (it inflates the ellipse)."""
-    lam = triad_gain(np.sqrt(d2), config)
-    u_hat = np.empty((n, 2))
-    for c, comp in enumerate((dx, dy)):
-        push = lam * comp
-        u_hat[:, c] = np.bincount(j, weights=push, minlength=n) - np.bincount(i, weights=push, minlength=n)
-    speed = np.hypot(u_hat[:, 0], u_hat[:, 1])
-    u_hat *= np.minimum(1.0, config.speed_cap / np.maximum(speed, 1e-300))[:, None]
-    return AvoidanceResult(u_hat, danger, np.empty((0, 3), np.int64), np.empty(0))
-
-
-def team_avoidance(q: ArrayLike, config: AvoidanceConfig) -> Array:
-    """u^ (N, 2) for every robot of the team, vectorised (neighbour search by a k-d tree)."""
-    q = np.asarray(q, dtype=float)
-    if q.ndim != 2 or q.shape[1] != 2:
-        raise ValueError(f"reference points must have shape (N, 2), got {q.shape}")
-    return avoidance_from_pairs(q, near_pairs(q, config), config).u_hat
+def _view(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConfig) -> Array:
+    """The robot first, then the neighbours within ``config.radius`` (farther ones are ignored)."""
+    q = np.asarray(q_i, dtype=float).reshape(2)
+    nb = np.asarray(neighbours, dtype=float).reshape(-1, 2)
+    if nb.shape[0]:
+        dd = nb - q
+        nb = nb[(dd * dd).sum(axis=1) <= config.radius**2]
+    return np.vstack([q[None, :], nb])
 
 
 def robot_avoidance(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConfig) -> Array:
-    """u^_i (2,) of one robot from its own reference point and the positions it senses.
+    """u^_i (2,) of one robot from its own reference point and the positions it senses (Eqs. 13-19).
 
     ``neighbours`` (K, 2) are the anonymous positions of the other robots within ``config.radius``
     (robots farther away are ignored). The robot runs the team rule on what it sees; every decision that
@@ -395,19 +41,14 @@ def robot_avoidance(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConf
     * as a third: the pair's own two-hop neighbourhood within rho + 2.5 R; the competing candidates and
       their neighbours within 2 rho + R.
     """
-    q_i = np.asarray(q_i, dtype=float).reshape(2)
-    nb = np.asarray(neighbours, dtype=float).reshape(-1, 2)
-    if nb.shape[0]:
-        dd = nb - q_i
-        nb = nb[(dd * dd).sum(axis=1) <= config.radius**2]
-    view = np.vstack([q_i[None, :], nb])
+    view = _view(q_i, neighbours, config)
     if view.shape[0] < 2:
         return np.zeros(2)
     return avoidance_from_pairs(view, near_pairs(view, config), config).u_hat[0].copy()
 
 
 def in_danger(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConfig) -> bool:
-    """Whether a robot senses a neighbour closer than D (then its abstract term is limited)."""
+    """Whether a robot senses a neighbour closer than D (Eq. 12; then its abstract term is limited)."""
     nb = np.asarray(neighbours, dtype=float).reshape(-1, 2)
     if nb.shape[0] == 0:
         return False
@@ -415,12 +56,14 @@ def in_danger(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConfig) ->
     return bool(np.any((dd * dd).sum(axis=1) < config.danger**2))
 
 
-def null_space_residual(q: ArrayLike, u: ArrayLike) -> Array:
-    """d phi u without the theta row's 1/(s1 - s2): (mu_x, mu_y, Sigma_xx, Sigma_xy, Sigma_yy) rates
-    (5,), zero exactly when u is in the null space of d phi. O(N), no Jacobian built."""
-    q = np.asarray(q, dtype=float)
-    u = np.asarray(u, dtype=float)
-    n = q.shape[0]
-    d = q - q.mean(axis=0)
-    m = (u.T @ d) / (n - 1)
-    return np.array([u[:, 0].sum() / n, u[:, 1].sum() / n, 2 * m[0, 0], m[0, 1] + m[1, 0], 2 * m[1, 1]])
+@dataclass(frozen=True)
+class SensedNeighbours:
+    """One robot's view: its reference point q (2,) and its neighbours' positions (K, 2)."""
+
+    q: Array
+    neighbours: Array
+
+    def avoidance(self, config: AvoidanceConfig) -> tuple[Array, NDArray[np.bool_]]:
+        """(u^_i (2,), in danger ()) from this view."""
+        u_hat = robot_avoidance(self.q, self.neighbours, config)
+        return u_hat, np.asarray(in_danger(self.q, self.neighbours, config))

@@ -9,9 +9,20 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from skyherd.ground.robot import DiffDrive
+from skyherd.model.diffdrive import DiffDrive, unicycle_to_wheels, wheels_to_unicycle
 
 Array = NDArray[np.float64]
+
+__all__ = [
+    "apply_motor_limits",
+    "pair",
+    "reference_point",
+    "reference_to_unicycle",
+    "stepper",
+    "unicycle_to_reference",
+    "unicycle_to_wheels",
+    "wheels_to_unicycle",
+]
 
 
 def pair(x: Array, y: Array) -> Array:
@@ -36,17 +47,6 @@ def reference_to_unicycle(u: Array, heading: Array, offset: float) -> tuple[Arra
     c, s = heading[..., 0], heading[..., 1]
     ux, uy = u[..., 0], u[..., 1]
     return c * ux + s * uy, (c * uy - s * ux) / offset
-
-
-def unicycle_to_wheels(v: Array, omega: Array, wheel_base: float) -> tuple[Array, Array]:
-    """Left and right wheel speeds (m/s): v -/+ omega b / 2."""
-    half = (0.5 * wheel_base) * omega
-    return v - half, v + half
-
-
-def wheels_to_unicycle(left: Array, right: Array, wheel_base: float) -> tuple[Array, Array]:
-    """(v, omega) from the wheel speeds."""
-    return 0.5 * (left + right), (right - left) / wheel_base
 
 
 def apply_motor_limits(left: Array, right: Array, robot: DiffDrive) -> tuple[Array, Array]:

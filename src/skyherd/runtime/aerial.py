@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 
 from skyherd.aerial.agent import AerialAgent
-from skyherd.aerial.broadcast import SIZE, Broadcast
 from skyherd.runtime.common import ClockConfig, StopFlag, parse_stop, run_node, write_stats
 from skyherd.sim.scenario import Scenario
+from skyherd.transport.broadcast import SIZE, Broadcast
 from skyherd.transport.messages import BLACKOUT, AerialState, ObservationMsg
 from skyherd.transport.zenoh_bus import Counters, Inbox, Keys, ZenohConfig, close_quietly, open_session
 

@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 
 from skyherd.abstraction.ellipse import abstract_error
-from skyherd.aerial.broadcast import Broadcast
 from skyherd.errors import ScenarioError
+from skyherd.transport.broadcast import Broadcast
 from skyherd.transport.messages import STOPPED
 
 TOLERANCE = {"xy": 0.1, "theta": 0.1, "shape": 0.1}

@@ -23,12 +23,12 @@ from typing import Any
 
 import numpy as np
 
-from skyherd.aerial.broadcast import SIZE
 from skyherd.runtime.common import ClockConfig, die_with_parent
 from skyherd.runtime.faults import JUNK, Fault, outcome
 from skyherd.sim import metrics
 from skyherd.sim.scenario import Scenario
 from skyherd.sim.simulator import RunResult
+from skyherd.transport.broadcast import SIZE
 from skyherd.transport.zenoh_bus import (
     Keys,
     TransportError,

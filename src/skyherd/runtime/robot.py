@@ -3,7 +3,7 @@
 It hears two things: the aerial robot's broadcast (the same for every robot) and the tracker's report
 of its own pose and its neighbours' positions. From them it evaluates ``ground_command``, the very
 function ``skyherd run`` evaluates on the stacked team (a single robot is its (2,) case), with the
-avoidance term when ``skyherd.ground.avoidance`` is present, and publishes its wheel speeds, also as a
+avoidance term when ``skyherd.abstraction.nullspace`` is present, and publishes its wheel speeds, also as a
 ROS 2 ``Twist``.
 
 Faults it survives: a missed broadcast (it holds the last one and extrapolates a along a_dot to the
@@ -22,14 +22,14 @@ from typing import Any
 
 import numpy as np
 
-from skyherd.aerial.broadcast import Broadcast
-from skyherd.ground.avoidance import in_danger, robot_avoidance
+from skyherd.abstraction.nullspace import in_danger, robot_avoidance
 from skyherd.ground.controller import ground_command
 from skyherd.ground.motor import wheels_to_unicycle
-from skyherd.ground.robot import DiffDrive
+from skyherd.model.diffdrive import DiffDrive
 from skyherd.runtime.common import ClockConfig, StopFlag, parse_stop, run_node, write_stats
 from skyherd.sim.scenario import Scenario
 from skyherd.transport import cdr
+from skyherd.transport.broadcast import Broadcast
 from skyherd.transport.messages import EXTRAPOLATED, LEAVING, ON_BROADCAST, STOPPED, Pose, Wheels
 from skyherd.transport.zenoh_bus import Counters, Inbox, Keys, ZenohConfig, close_quietly, open_session
 

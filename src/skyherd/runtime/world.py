@@ -30,12 +30,12 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from skyherd.aerial.broadcast import Broadcast
 from skyherd.aerial.estimator import Observation, TruthEstimator
 from skyherd.runtime.common import ClockConfig, StopFlag, run_node, write_stats
 from skyherd.sim import metrics
 from skyherd.sim.scenario import Scenario
 from skyherd.sim.simulator import initial_poses
+from skyherd.transport.broadcast import Broadcast
 from skyherd.transport.messages import (
     BLACKOUT,
     LEAVING,

@@ -7,22 +7,22 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Mapping
+from dataclasses import fields
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from skyherd.abstraction.nullspace import AvoidanceConfig
 from skyherd.aerial.controller import ControllerConfig
 from skyherd.aerial.flight import FlightConfig
 from skyherd.aerial.perception.config import PerceptionSection
 from skyherd.aerial.trajectory import Sinusoid, Trajectory, Waypoints
 from skyherd.errors import ScenarioError
-from skyherd.ground.robot import DiffDrive
-from skyherd.world.physics.scarab import ScarabBody
-
-if TYPE_CHECKING:
-    from skyherd.ground.avoidance import AvoidanceConfig
+from skyherd.model.diffdrive import DiffDrive
+from skyherd.world.physics.scarab import PhysicsConfig
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
@@ -54,46 +54,6 @@ class StartConfig(_Strict):
         elif self.poses is not None:
             raise ValueError(f"`poses` is only read with kind = 'poses' (kind is {self.kind!r})")
         return self
-
-
-class RobotConfig(_Strict):
-    offset: Positive = 0.05
-    radius: Positive = 0.15
-    wheel_base: Positive = 0.21
-    wheel_speed_max: Positive = 0.5
-    v_min: NonNegative = 0.0
-
-    @model_validator(mode="after")
-    def _vmin_below_top(self) -> RobotConfig:
-        if self.v_min >= self.wheel_speed_max:
-            raise ValueError(f"v_min ({self.v_min}) must be below wheel_speed_max ({self.wheel_speed_max})")
-        return self
-
-    def build(self) -> DiffDrive:
-        return DiffDrive(**self.model_dump())
-
-
-class ControllerSection(_Strict):
-    """The abstract controller (Eq. 20) and the ground law's form."""
-
-    k_mu: Positive = 2.0
-    k_theta: Positive = 2.0
-    k_s: Positive = 2.0
-    form: Literal["abstract", "covariance"] = "covariance"
-    law: Literal["lyapunov", "eq11"] = "lyapunov"
-    speed_limit: Positive | Literal["auto"] | None = "auto"
-    extent_sigmas: Positive = 2.5
-
-    def build(self, robot: DiffDrive) -> ControllerConfig:
-        limit = robot.reference_speed_max if self.speed_limit == "auto" else self.speed_limit
-        return ControllerConfig(
-            k_mu=self.k_mu,
-            k_theta=self.k_theta,
-            k_s=self.k_s,
-            form=self.form,
-            speed_limit=limit,
-            extent_sigmas=self.extent_sigmas,
-        )
 
 
 def _check_shape(values: tuple[float, float], where: str) -> None:
@@ -164,7 +124,7 @@ class KeyframesSection(_Strict):
 
 
 class AvoidanceSection(_Strict):
-    """Collision avoidance in the null space of d phi (``skyherd.ground.avoidance``); delta is top-level."""
+    """Collision avoidance in the null space of d phi (``skyherd.abstraction.nullspace``); delta is top-level."""
 
     enabled: bool = True
     method: Literal["triads", "repulsion"] = "triads"
@@ -187,47 +147,9 @@ class AvoidanceSection(_Strict):
     """Raise a commanded shape below the admissible minimum for the counted N (also without avoidance)."""
 
 
-class AerialSection(_Strict):
-    gains: tuple[Positive, Positive, Positive] = (1.0, 1.0, 1.0)
-    z_des: Positive = 3.0
-    start: tuple[float, float, float] = (0.0, 0.0, 0.0)
-
-    def build(self) -> FlightConfig:
-        return FlightConfig(gains=self.gains, z_des=self.z_des, start=self.start)
-
-
 class MetricsSection(_Strict):
     settle: NonNegative = 20.0
     """Seconds excluded at the start of every constant way-point (or of a continuous trajectory)."""
-
-
-_BODY = ScarabBody()
-
-
-class PhysicsSection(_Strict):
-    """The SCARAB body and floor of the ``mujoco`` backend (``skyherd.world.physics.scarab.ScarabBody``;
-    lengths m, masses kg, torques N m, the timestep s). Ignored by the kinematic backend."""
-
-    timestep: Positive = _BODY.timestep
-    floor_friction: Positive = _BODY.floor_friction
-    motor_gain: Positive = _BODY.motor_gain
-    torque_max: Positive = _BODY.torque_max
-    length: Positive = _BODY.length
-    width: Positive = _BODY.width
-    height: Positive = _BODY.height
-    clearance: Positive = _BODY.clearance
-    wheel_radius: Positive = _BODY.wheel_radius
-    wheel_width: Positive = _BODY.wheel_width
-    chassis_mass: Positive = _BODY.chassis_mass
-    battery_mass: Positive = _BODY.battery_mass
-    battery_x: float = _BODY.battery_x
-    wheel_mass: Positive = _BODY.wheel_mass
-    caster_x: float = _BODY.caster_x
-    render_camera: bool = False
-    """Draw the camera estimator's frames with MuJoCo's offscreen renderer instead of synthetically."""
-
-    def build(self) -> ScarabBody:
-        return ScarabBody(**self.model_dump(exclude={"render_camera"}))
 
 
 class Scenario(_Strict):
@@ -240,21 +162,19 @@ class Scenario(_Strict):
     seed: Annotated[int, Field(ge=0)] = 0
     delta: NonNegative = 0.05
     estimator: Literal["truth", "tracker", "camera"] = "truth"
-    """How the aerial robot estimates a (see ``skyherd.aerial.estimator.make_estimator``)."""
+    """How the aerial robot estimates a (see ``skyherd.sim.compose.build_estimator``)."""
     backend: Literal["kinematic", "mujoco"] = "kinematic"
-    """Which world simulates the robots (see ``skyherd.world.make_world``)."""
+    """Which world simulates the robots (see ``skyherd.sim.compose.build_world``)."""
     start: StartConfig = StartConfig()
-    robot: RobotConfig = RobotConfig()
-    controller: ControllerSection = ControllerSection()
-    trajectory: Annotated[
-        SinusoidSection | WaypointsSection | KeyframesSection, Field(discriminator="kind")
-    ]
+    robot: DiffDrive = DiffDrive()
+    controller: ControllerConfig = ControllerConfig(speed_limit="auto")
+    trajectory: Annotated[SinusoidSection | WaypointsSection | KeyframesSection, Field(discriminator="kind")]
     avoidance: AvoidanceSection = AvoidanceSection()
-    aerial: AerialSection = AerialSection()
+    aerial: FlightConfig = FlightConfig()
     metrics: MetricsSection = MetricsSection()
     perception: PerceptionSection = PerceptionSection()
     """The tracker, camera, filter and altitude policy (``skyherd.aerial.perception``)."""
-    physics: PhysicsSection = PhysicsSection()
+    physics: PhysicsConfig = PhysicsConfig()
 
     @model_validator(mode="after")
     def _physical_body(self) -> Scenario:
@@ -268,7 +188,7 @@ class Scenario(_Strict):
         if self.backend != "mujoco":
             return self
         try:
-            self.physics.build().validate(self.robot.build())
+            self.physics.validate(self.robot)
         except ScenarioError as err:
             raise ValueError(str(err)) from None
         k = self.dt / self.physics.timestep
@@ -308,26 +228,17 @@ class Scenario(_Strict):
         return self
 
     def avoidance_config(self, robot: DiffDrive | None = None) -> AvoidanceConfig:
-        """The avoidance rule's parameters for this scenario's robot and delta."""
-        from skyherd.ground.avoidance import AvoidanceConfig
-
+        """The avoidance rule's parameters: the ``[avoidance]`` section's fields that the rule has, with the
+        robot's epsilon and the scenario's delta."""
         av = self.avoidance
-        eps = (robot or self.robot.build()).epsilon
-        return AvoidanceConfig(
-            epsilon=eps,
-            delta=self.delta,
-            alpha=av.alpha,
-            third_radius=av.third_radius,
-            sensing_radius=av.sensing_radius,
-            speed_cap=av.speed_cap,
-            method=av.method,
-            third_clearance=av.third_clearance,
-            lookahead=av.lookahead,
-        )
+        rule = {
+            f.name: getattr(av, f.name) for f in fields(AvoidanceConfig) if f.name in type(av).model_fields
+        }
+        return AvoidanceConfig(epsilon=(robot or self.robot).epsilon, delta=self.delta, **rule)
 
     def packing_radius(self, robot: DiffDrive | None = None) -> float:
         """rho = epsilon + delta / 2 of the shape admissibility bound."""
-        return (robot or self.robot.build()).epsilon + 0.5 * self.delta
+        return (robot or self.robot).epsilon + 0.5 * self.delta
 
     def build_trajectory(self, robot: DiffDrive | None = None) -> Trajectory:
         """a_des(t); keys in admissible units are scaled by s_min of this team."""
@@ -344,13 +255,26 @@ class Scenario(_Strict):
     def steps(self) -> int:
         return int(round(self.duration / self.dt))
 
-    def with_overrides(self, **changes: Any) -> Scenario:
-        """A copy with top-level fields replaced (None values ignored), validated again."""
+    def override(self, changes: Mapping[str, Any], source: str = "options") -> Scenario:
+        """A copy with fields replaced, validated again: the one way every command, trial and test changes a
+        scenario. Keys are field paths (``"seed"``, ``"robot.v_min"``, ``"perception.filter.kind"``);
+        values that are None are ignored, so command-line options left unset change nothing."""
         data = self.model_dump()
-        for key, value in changes.items():
-            if value is not None:
-                data[key] = value
-        return parse_scenario(data, "options")
+        for path, value in changes.items():
+            if value is None:
+                continue
+            *parents, leaf = path.split(".")
+            node = data
+            for key in parents:
+                if not isinstance(node.get(key), dict):
+                    raise ScenarioError(f"{source}: {path}: no such section {key!r}")
+                node = node[key]
+            node[leaf] = value
+        return parse_scenario(data, source)
+
+    def with_overrides(self, **changes: Any) -> Scenario:
+        """``override`` for top-level fields given as keywords."""
+        return self.override(changes)
 
 
 def builtin_names() -> tuple[str, ...]:

@@ -19,8 +19,9 @@ from typing import Any
 import numpy as np
 
 from skyherd.aerial.admissible import admissible_min
-from skyherd.sim.scenario import Scenario, load_scenario, parse_scenario
-from skyherd.sim.simulator import ShapeRaisedWarning, Simulation
+from skyherd.errors import ScenarioError, ShapeRaisedWarning
+from skyherd.sim.scenario import Scenario, SinusoidSection, load_scenario
+from skyherd.sim.simulator import Simulation
 
 MODES = ("triads", "none", "repulsion")
 """Avoidance by the null-space triads, no avoidance, and the plain repulsion baseline."""
@@ -37,27 +38,25 @@ def trial_scenario(
 ) -> tuple[Scenario, float]:
     """The scenario of one stress trial and the sinusoid's shape scale (``stress_trial``)."""
     if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        raise ScenarioError(f"mode must be one of {MODES}, got {mode!r}")
     base = load_scenario(scenario)
-    data = base.model_dump()
-    data.update(robots=n, seed=seed)
-    if duration is not None:
-        data["duration"] = duration
-    data["avoidance"]["enabled"] = mode != "none"
+    changes: dict[str, Any] = {
+        "robots": n,
+        "seed": seed,
+        "duration": duration,
+        "backend": backend,
+        "avoidance.enabled": mode != "none",
+        "avoidance.method": "repulsion" if mode == "repulsion" else None,
+    }
     scale = 1.0
-    if min_shape is not None and data["trajectory"]["kind"] == "sinusoid":
-        tr = data["trajectory"]
+    tr = base.trajectory
+    if min_shape is not None and isinstance(tr, SinusoidSection):
         rho = base.packing_radius()
-        scale = max(1.0, min_shape * admissible_min(n, rho) / float(np.sqrt(tr["s1"] * tr["s2"])))
-        tr["s1"], tr["s2"] = tr["s1"] * scale, tr["s2"] * scale
-        start = data["start"]
-        if scale > 1.0 and start.get("kind") == "grid":
-            start["spacing"] = float(start["spacing"]) * float(np.sqrt(scale * base.robots / n))
-    if backend is not None:
-        data["backend"] = backend
-    if mode == "repulsion":
-        data["avoidance"]["method"] = "repulsion"
-    return parse_scenario(data, f"{scenario} stress trial"), scale
+        scale = max(1.0, min_shape * admissible_min(n, rho) / float(np.sqrt(tr.s1 * tr.s2)))
+        changes["trajectory.s1"], changes["trajectory.s2"] = tr.s1 * scale, tr.s2 * scale
+        if scale > 1.0 and base.start.kind == "grid":
+            changes["start.spacing"] = base.start.spacing * float(np.sqrt(scale * base.robots / n))
+    return base.override(changes, f"{scenario} stress trial"), scale
 
 
 def stress_trial(

@@ -6,7 +6,7 @@ more than the broadcast's fixed layout.
 
 from __future__ import annotations
 
-from skyherd.aerial.broadcast import Broadcast
+from skyherd.transport.broadcast import Broadcast
 
 
 class InProcessBus:

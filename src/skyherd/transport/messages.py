@@ -2,7 +2,7 @@
 
 Every message starts with a 4-byte magic that names its kind and a u16 version, so that a process can
 reject anything that is not what its key should carry (``MessageError``) instead of misreading it. The
-broadcast itself (aerial -> every robot) is ``skyherd.aerial.broadcast.Broadcast`` (magic ``SKYH``,
+broadcast itself (aerial -> every robot) is ``skyherd.transport.broadcast.Broadcast`` (magic ``SKYH``,
 104 bytes for any N). The others:
 
 ``Pose`` (world -> robot i: the overhead tracker's report of robot i), 72 + 16 M bytes:
@@ -82,7 +82,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from skyherd.aerial.broadcast import MessageError
+from skyherd.transport.broadcast import MessageError
 
 Array = NDArray[np.float64]
 

@@ -32,13 +32,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
-from skyherd.errors import SkyherdError
+from skyherd.errors import TransportError
 
 T = TypeVar("T")
-
-
-class TransportError(SkyherdError):
-    """The Zenoh transport could not be set up (missing package, bad endpoint or configuration)."""
 
 
 def _zenoh() -> Any:

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -12,8 +14,23 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from skyherd.abstraction.ellipse import abstract_error, rotation
-from skyherd.aerial.estimator import Observation
-from skyherd.sim.simulator import RunResult
+from skyherd.aerial.perception.camera import CameraConfig, project
+from skyherd.aerial.perception.estimators import CameraEstimator
+from skyherd.model.observation import Observation
+from skyherd.viz.figures import RunLike
+
+
+@dataclass(frozen=True)
+class CameraReplay:
+    """What re-renders the camera's frames from a recorded run: an unfiltered camera estimator seeded like
+    the run's, the aerial robot's yaw over time, the camera and the markers' height (``skyherd.sim.compose
+    .camera_replay`` builds it from the scenario)."""
+
+    estimator: CameraEstimator
+    camera: CameraConfig
+    yaw: Callable[[float], float]
+    marker_height: float
+
 
 ELLIPSE_SIGMAS = 2.0
 
@@ -25,7 +42,7 @@ def ellipse_points(a: np.ndarray, sigmas: float = ELLIPSE_SIGMAS, count: int = 9
     return a[:2] + sigmas * body @ rotation(a[2]).T
 
 
-def _view_indices(result: RunResult) -> list[int]:
+def _view_indices(result: RunLike) -> list[int]:
     """The first fix, the first frame that shows the whole team, and the last frame."""
     seen = result.arrays["n_seen"]
     ok = np.flatnonzero(seen >= 3)
@@ -36,29 +53,19 @@ def _view_indices(result: RunResult) -> list[int]:
     return sorted(set(idx))
 
 
-def plot_camera_view(result: RunResult, path: Path) -> Path:
+def plot_camera_view(result: RunLike, path: Path, replay: CameraReplay) -> Path:
     """The camera's frames at the first fix, when the whole team is first in view, and at the end, re-rendered from the recorded state: centre markers green,
     nose markers red, detections ringed, the estimate's ellipse (yellow) and the truth's (cyan, dotted)."""
-    from skyherd.aerial.perception import make_perception_estimator
-    from skyherd.aerial.perception.camera import project
-    from skyherd.sim.scenario import parse_scenario
-
-    data = result.scenario.model_dump()
-    data["estimator"] = "camera"
-    data["perception"]["filter"]["kind"] = "none"
-    sc = parse_scenario(data, "camera view")
-    cam = make_perception_estimator("camera", sc, result.robot)
+    cam = replay.estimator
     cam.keep_frames = True
     arr = result.arrays
     idx = _view_indices(result)
     fig, axes = plt.subplots(1, len(idx), figsize=(5.6 * len(idx), 4.9), squeeze=False)
-    h_m = sc.perception.markers.height
+    h_m = replay.marker_height
     for ax, i in zip(axes[0], idx):
         t = float(arr["t"][i])
         heading = np.column_stack([np.cos(arr["pose"][i, :, 2]), np.sin(arr["pose"][i, :, 2])])
-        obs = Observation(
-            t, arr["q"][i], arr["aerial"][i], heading=heading, aerial_yaw=sc.perception.aerial_yaw(t)
-        )
+        obs = Observation(t, arr["q"][i], arr["aerial"][i], heading=heading, aerial_yaw=replay.yaw(t))
         _, rep = cam.measure(obs)
         frame = rep.frame
         rgb = np.zeros(frame.shape[1:] + (3,), dtype=np.uint8)
@@ -78,7 +85,7 @@ def plot_camera_view(result: RunResult, path: Path) -> Path:
             (arr["a"][i], dict(color="cyan", lw=1.0, ls=":"), "truth"),
         ):
             pts = np.column_stack([ellipse_points(a), np.full(90, h_m)])
-            uv, front = project(sc.perception.camera.build(), rep.pose_true, pts)
+            uv, front = project(replay.camera, rep.pose_true, pts)
             ax.plot(*uv[front].T, **style, label=label)
         ax.set_xlim(-0.5, frame.shape[2] - 0.5)
         ax.set_ylim(frame.shape[1] - 0.5, -0.5)
@@ -99,7 +106,7 @@ def plot_camera_view(result: RunResult, path: Path) -> Path:
     return path
 
 
-def plot_estimate(result: RunResult, path: Path) -> Path:
+def plot_estimate(result: RunLike, path: Path) -> Path:
     """a_est and phi(q) over time (the truth re-described like the estimate), and the robots seen."""
     arr = result.arrays
     t, est = arr["t"], arr["a_est"]
@@ -127,12 +134,12 @@ def plot_estimate(result: RunResult, path: Path) -> Path:
     return path
 
 
-def write_estimation_figures(result: RunResult, out: Path) -> list[Path]:
+def write_estimation_figures(result: RunLike, out: Path, replay: CameraReplay | None = None) -> list[Path]:
     """estimate.png for any sensing estimator, and camera_view.png when the camera was in the loop."""
     paths = [plot_estimate(result, out / "estimate.png")]
-    if result.summary.get("estimator") == "camera":
-        paths.append(plot_camera_view(result, out / "camera_view.png"))
+    if replay is not None:
+        paths.append(plot_camera_view(result, out / "camera_view.png", replay))
     return paths
 
 
-__all__ = ["ellipse_points", "plot_camera_view", "plot_estimate", "write_estimation_figures"]
+__all__ = ["CameraReplay", "ellipse_points", "plot_camera_view", "plot_estimate", "write_estimation_figures"]

@@ -3,7 +3,9 @@ robot's 3-D path (Fig. 5(a)), and an animation."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any, Protocol
 
 import matplotlib
 
@@ -13,8 +15,20 @@ import numpy as np
 from matplotlib.animation import FuncAnimation, PillowWriter
 from matplotlib.collections import PatchCollection
 from matplotlib.patches import Circle, Ellipse
+from numpy.typing import NDArray
 
-from skyherd.sim.simulator import RunResult
+
+class RunLike(Protocol):
+    """What the figures read of a run (``skyherd.sim.record.RunLike`` is one): the recorded arrays of
+    trajectory.npz, the summary, and the steady-state windows."""
+
+    @property
+    def arrays(self) -> Mapping[str, NDArray[np.float64]]: ...
+    @property
+    def summary(self) -> Mapping[str, Any]: ...
+    @property
+    def windows(self) -> Sequence[tuple[float, float]]: ...
+
 
 ELLIPSE_SIGMAS = 2.0
 """Ellipses are drawn at two standard deviations: the boundary of a team spread evenly inside it."""
@@ -45,7 +59,7 @@ def snapshot_indices(t: np.ndarray, windows: list[tuple[float, float]], count: i
     return np.unique(np.searchsorted(t, times).clip(0, len(t) - 1))
 
 
-def plot_team(result: RunResult, path: Path, snapshots: int = 6) -> Path:
+def plot_team(result: RunLike, path: Path, snapshots: int = 6) -> Path:
     arr, eps = result.arrays, result.summary["epsilon"]
     t = arr["t"]
     idx = snapshot_indices(t, result.windows, snapshots)
@@ -83,7 +97,7 @@ def plot_team(result: RunResult, path: Path, snapshots: int = 6) -> Path:
     return path
 
 
-def plot_errors(result: RunResult, path: Path) -> Path:
+def plot_errors(result: RunLike, path: Path) -> Path:
     arr = result.arrays
     from skyherd.abstraction.ellipse import abstract_error
 
@@ -109,7 +123,7 @@ def plot_errors(result: RunResult, path: Path) -> Path:
     return path
 
 
-def plot_aerial_3d(result: RunResult, path: Path) -> Path:
+def plot_aerial_3d(result: RunLike, path: Path) -> Path:
     arr = result.arrays
     fig = plt.figure(figsize=(8, 6))
     ax = fig.add_subplot(projection="3d")
@@ -128,7 +142,7 @@ def plot_aerial_3d(result: RunResult, path: Path) -> Path:
     return path
 
 
-def animate(result: RunResult, path: Path, frames: int = 80, fps: int = 10) -> Path:
+def animate(result: RunLike, path: Path, frames: int = 80, fps: int = 10) -> Path:
     arr, eps = result.arrays, result.summary["epsilon"]
     idx = np.linspace(0, len(arr["t"]) - 1, min(frames, len(arr["t"]))).astype(int)
     q = arr["q"]
@@ -156,7 +170,7 @@ def animate(result: RunResult, path: Path, frames: int = 80, fps: int = 10) -> P
     return path
 
 
-def write_figures(result: RunResult, out: Path, animation: bool = True) -> list[Path]:
+def write_figures(result: RunLike, out: Path, animation: bool = True) -> list[Path]:
     paths = [
         plot_team(result, out / "team.png"),
         plot_errors(result, out / "squared_error.png"),

@@ -13,8 +13,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from skyherd.ground.motor import wheels_to_unicycle
-from skyherd.ground.robot import DiffDrive
+from skyherd.errors import ConfigurationError
+from skyherd.model.diffdrive import DiffDrive, wheels_to_unicycle
 from skyherd.world.state import PlanarState
 
 Array = NDArray[np.float64]
@@ -65,10 +65,17 @@ class KinematicWorld(PlanarState):
     def __init__(self, pose: ArrayLike, robot: DiffDrive) -> None:
         pose = np.asarray(pose, dtype=float)
         if pose.ndim != 2 or pose.shape[1] != 3:
-            raise ValueError(f"poses must have shape (N, 3) (x, y, heading), got {pose.shape}")
+            raise ConfigurationError(f"poses must have shape (N, 3) (x, y, heading), got {pose.shape}")
         self.robot = robot
         self._h = np.stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])])
         self._q = pose[:, :2].T + robot.offset * self._h
+
+    def set_aerial(self, position: ArrayLike) -> None:
+        """The kinematic world has no body for the aerial robot: nothing to move."""
+
+    def contact_stats(self) -> tuple[int, int] | None:
+        """No physics, no contacts: None (separation is measured from the reference points instead)."""
+        return None
 
     def poses(self) -> Array:
         """(N, 3): axle centre and heading angle."""

@@ -18,14 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from skyherd.errors import SkyherdError
+from skyherd.errors import CameraError
 
 Array = NDArray[np.float64]
-
-
-class CameraError(SkyherdError):
-    """Camera parameters that describe no usable camera (non-positive focal length, principal point
-    outside the image, a mount that does not look at the ground, ...)."""
 
 
 BASE = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from skyherd.errors import SkyherdError
+from skyherd.errors import RenderError
 from skyherd.world.physics.scarab import MARKER_HALF
 
 if TYPE_CHECKING:
@@ -31,10 +31,6 @@ if TYPE_CHECKING:
 
 _FLIP = np.diag([1.0, -1.0, -1.0])
 """From a camera pose's axes (image x, image y, optical axis) to MuJoCo's (right, up, backwards)."""
-
-
-class RenderError(SkyherdError):
-    """The offscreen renderer cannot run here (no EGL or OSMesa), or was given a camera it cannot draw."""
 
 
 _PROBE = (

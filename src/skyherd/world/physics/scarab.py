@@ -23,14 +23,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from typing import Annotated, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
+from pydantic import ConfigDict, Field
 
-from skyherd.errors import ScenarioError
-from skyherd.ground.robot import DiffDrive
+from skyherd.errors import ModelError
+from skyherd.model.diffdrive import DiffDrive
 
 GRAVITY = 9.81
+
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
 
 # collision bits: floor = 1, robot parts that can touch other robots = 4 (see ``team_mjcf``)
 _FLOOR_TYPE, _ROBOT_TYPE = 1, 4
@@ -41,10 +46,6 @@ AERIAL_GROUP = 4
 """Geom group of the aerial robot's own body, hidden from its camera (groups 3 and up are not drawn)."""
 
 
-class ModelError(ScenarioError):
-    """The physical robot described cannot exist (or cannot stand): the message says which dimension."""
-
-
 @dataclass(frozen=True)
 class ScarabBody:
     """Dimensions (m), masses (kg), motors and floor of one SCARAB; see the module docstring.
@@ -52,23 +53,25 @@ class ScarabBody:
     ``timestep`` is MuJoCo's integration step (s); the control period is split into whole substeps.
     """
 
-    length: float = 0.222
-    width: float = 0.20
-    height: float = 0.135
-    clearance: float = 0.03
-    wheel_radius: float = 0.04
-    wheel_width: float = 0.02
-    chassis_mass: float = 1.4
-    battery_mass: float = 0.8
-    battery_x: float = -0.08
-    wheel_mass: float = 0.15
-    caster_x: float = -0.09
-    motor_gain: float = 0.2
+    __pydantic_config__: ClassVar[ConfigDict] = ConfigDict(extra="forbid")
+
+    length: Positive = 0.222
+    width: Positive = 0.20
+    height: Positive = 0.135
+    clearance: Positive = 0.03
+    wheel_radius: Positive = 0.04
+    wheel_width: Positive = 0.02
+    chassis_mass: Positive = 1.4
+    battery_mass: Positive = 0.8
+    battery_x: Finite = -0.08
+    wheel_mass: Positive = 0.15
+    caster_x: Finite = -0.09
+    motor_gain: Positive = 0.2
     """N m s / rad: torque per unit wheel-speed error."""
-    torque_max: float = 0.12
+    torque_max: Positive = 0.12
     """N m at each wheel: 3 N of traction at a 4 cm wheel, 2.4 m/s^2 for the whole robot."""
-    floor_friction: float = 0.8
-    timestep: float = 0.004
+    floor_friction: Positive = 0.8
+    timestep: Positive = 0.004
 
     @property
     def caster_radius(self) -> float:
@@ -103,7 +106,7 @@ class ScarabBody:
 
     def validate(self, robot: DiffDrive) -> None:
         """Raise ModelError naming the first impossible dimension of this body for ``robot``."""
-        for f in fields(self):
+        for f in fields(ScarabBody):
             value = getattr(self, f.name)
             if f.name in ("battery_x", "caster_x"):
                 if not math.isfinite(value):
@@ -171,6 +174,14 @@ class ScarabBody:
                 f"physics.timestep ({self.timestep} s) is too long: a wheel at full speed turns "
                 f"{wheel_speed * self.timestep:.2f} rad per step (at most 0.5)"
             )
+
+
+@dataclass(frozen=True)
+class PhysicsConfig(ScarabBody):
+    """A scenario's ``[physics]`` section: the SCARAB body of the ``mujoco`` backend and whether the camera
+    estimator's frames are drawn by MuJoCo's offscreen renderer instead of synthetically."""
+
+    render_camera: bool = False
 
 
 def _f(x: float) -> str:

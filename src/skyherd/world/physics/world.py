@@ -24,8 +24,8 @@ import os
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from skyherd.errors import SkyherdError
-from skyherd.ground.robot import DiffDrive
+from skyherd.errors import ConfigurationError, PhysicsError, SkyherdError
+from skyherd.model.diffdrive import DiffDrive
 from skyherd.world.physics.scarab import ScarabBody, team_mjcf
 from skyherd.world.state import PlanarState
 
@@ -33,10 +33,6 @@ Array = NDArray[np.float64]
 
 UPRIGHT_COS = math.cos(math.radians(30.0))
 """A robot whose body z axis leans more than 30 degrees from vertical has tipped: the run has failed."""
-
-
-class PhysicsError(SkyherdError):
-    """The physics simulation went wrong (NaN, divergence, a tipped robot); the message says where."""
 
 
 def choose_gl() -> str:
@@ -85,7 +81,7 @@ class MujocoWorld(PlanarState):
         mj = _mujoco()
         pose = np.asarray(pose, dtype=float)
         if pose.ndim != 2 or pose.shape[1] != 3:
-            raise ValueError(f"poses must have shape (N, 3) (x, y, heading), got {pose.shape}")
+            raise ConfigurationError(f"poses must have shape (N, 3) (x, y, heading), got {pose.shape}")
         self.robot = robot
         self.body = body or ScarabBody()
         self.xml = team_mjcf(pose, robot, self.body, aerial=tuple(float(v) for v in aerial))
@@ -101,7 +97,7 @@ class MujocoWorld(PlanarState):
         self._vadr = m.jnt_dofadr[free]
         motors = [mj.mj_name2id(m, mj.mjtObj.mjOBJ_ACTUATOR, f"motor_{s}{i}") for i in range(n) for s in "lr"]
         if motors != list(range(2 * n)):
-            raise RuntimeError("actuators are not laid out robot by robot, left then right")
+            raise PhysicsError("actuators are not laid out robot by robot, left then right")
         body_of_geom = m.geom_bodyid
         robot_of_body = np.full(m.nbody, -1)
         for i in range(n):
@@ -135,7 +131,7 @@ class MujocoWorld(PlanarState):
         n = self.n
         start, stop, stride = rows.indices(n)
         if stride != 1:
-            raise ValueError("rows must be a contiguous slice")
+            raise PhysicsError("rows must be a contiguous slice")
         left, right = np.asarray(left, dtype=float), np.asarray(right, dtype=float)
         if not (np.all(np.isfinite(left)) and np.all(np.isfinite(right))):
             raise PhysicsError(f"non-finite wheel speeds commanded at t = {self.t:.3f} s")
@@ -145,7 +141,7 @@ class MujocoWorld(PlanarState):
         self._pending[start:stop] = True
         if stop == n:
             if not self._pending.all():
-                raise ValueError("wheel speeds were not given for every robot before the last block")
+                raise PhysicsError("wheel speeds were not given for every robot before the last block")
             self._pending[:] = False
             self.advance(dt)
 
@@ -160,6 +156,10 @@ class MujocoWorld(PlanarState):
                 f"{self.body.timestep} s (set physics.timestep to dt / k)"
             )
         return ks
+
+    def contact_stats(self) -> tuple[int, int] | None:
+        """(contacts as (control period, robot pair), distinct pairs that ever touched)."""
+        return self.contacts, len(self.contact_pairs)
 
     def set_aerial(self, position: ArrayLike) -> None:
         """Move the aerial robot's mocap body (it is kinematic: Eq. 4 is integrated by the simulator)."""

@@ -1,10 +1,17 @@
-"""The differential-drive robot's geometry and motor limits (Section II-A.1, IV-B.1, IV-D)."""
+"""The differential-drive robot's geometry, motor limits and wheel kinematics (Section II-A.1, IV-B.1, IV-D).
+
+``DiffDrive`` is validated where it is built (``__post_init__``) and, inside a scenario, field by field by
+pydantic from its annotations, so a bad ``[robot]`` value is reported with its field's name either way.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated, ClassVar
 
 import numpy as np
+from numpy.typing import NDArray
+from pydantic import ConfigDict, Field
 
 from skyherd.errors import ScenarioError
 
@@ -19,11 +26,13 @@ class DiffDrive:
     below it runs at the nearest speed it can hold, 0 or v_min (0.03 m/s in the paper; 0 is ideal).
     """
 
-    offset: float = 0.05
-    radius: float = 0.15
-    wheel_base: float = 0.21
-    wheel_speed_max: float = 0.5
-    v_min: float = 0.0
+    __pydantic_config__: ClassVar[ConfigDict] = ConfigDict(extra="forbid")
+
+    offset: Annotated[float, Field(gt=0)] = 0.05
+    radius: Annotated[float, Field(gt=0)] = 0.15
+    wheel_base: Annotated[float, Field(gt=0)] = 0.21
+    wheel_speed_max: Annotated[float, Field(gt=0)] = 0.5
+    v_min: Annotated[float, Field(ge=0)] = 0.0
 
     def __post_init__(self) -> None:
         checks = {
@@ -54,3 +63,18 @@ class DiffDrive:
 
 
 SCARAB = DiffDrive()
+
+
+def unicycle_to_wheels(
+    v: NDArray[np.float64], omega: NDArray[np.float64], wheel_base: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Left and right wheel speeds (m/s): v -/+ omega b / 2."""
+    half = (0.5 * wheel_base) * omega
+    return v - half, v + half
+
+
+def wheels_to_unicycle(
+    left: NDArray[np.float64], right: NDArray[np.float64], wheel_base: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(v, omega) from the wheel speeds."""
+    return 0.5 * (left + right), (right - left) / wheel_base

@@ -26,16 +26,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from skyherd.errors import SkyherdError
+from skyherd.errors import MessageError
 
 MAGIC = b"SKYH"
 VERSION = 1
 _LAYOUT = struct.Struct("<4sHHdQ5d5d")
 SIZE = _LAYOUT.size
-
-
-class MessageError(SkyherdError):
-    """A message that is not a valid broadcast (wrong size, magic, version, or non-finite values)."""
 
 
 @dataclass(frozen=True)
