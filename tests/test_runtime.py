@@ -25,7 +25,8 @@ from skyherd.transport.broadcast import Broadcast  # noqa: E402
 from skyherd.cli.processes import resolve_scenario  # noqa: E402
 from skyherd.ground.controller import ground_command  # noqa: E402
 from skyherd.ground.motor import wheels_to_unicycle  # noqa: E402
-from skyherd.runtime.common import ClockConfig, StopFlag  # noqa: E402
+from skyherd.runtime.clock import ClockConfig  # noqa: E402
+from skyherd.runtime.common import StopFlag  # noqa: E402
 from skyherd.runtime.faults import JUNK, parse_fault  # noqa: E402
 from skyherd.runtime.launch import LaunchOptions, launch, listening_ports  # noqa: E402
 from skyherd.runtime.robot import RobotNode, RobotOptions  # noqa: E402

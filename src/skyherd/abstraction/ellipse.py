@@ -57,7 +57,8 @@ def from_covariance(mu: ArrayLike, sigma: ArrayLike, theta_ref: float | None = N
     theta0 = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
     mean = 0.5 * (sxx + syy)
     radius = np.hypot(0.5 * (sxx - syy), sxy)
-    a = np.array([mu[0], mu[1], theta0, mean + radius, mean - radius], dtype=float)
+    mu = np.asarray(mu)
+    a = np.array([mu[0], mu[1], theta0, mean + radius, mean - radius], dtype=np.float64)
     if theta_ref is not None:
         a = nearest_representative(a, theta_ref)
     return a
@@ -68,9 +69,10 @@ def abstract_error(a: ArrayLike, a_des: ArrayLike) -> NDArray[np.float64]:
 
     Returns (d_mu_x, d_mu_y, d_theta, d_s1, d_s2) with d_theta in (-pi/4, pi/4]. Works on (5,) or (T, 5).
     """
-    a = np.asarray(a, dtype=float)
-    a_des = np.asarray(a_des, dtype=float)
-    a2, d2 = np.atleast_2d(a), np.atleast_2d(a_des)
+    a = np.asarray(a, dtype=np.float64)
+    a_des = np.asarray(a_des, dtype=np.float64)
+    a2: NDArray[np.float64] = np.atleast_2d(a)
+    d2: NDArray[np.float64] = np.atleast_2d(a_des)
     d2 = np.broadcast_to(d2, a2.shape).copy()
     k = np.round((a2[:, THETA] - d2[:, THETA]) / (np.pi / 2))
     d2[:, THETA] += k * np.pi / 2

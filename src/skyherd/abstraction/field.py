@@ -45,10 +45,10 @@ def field_matrix(a: ArrayLike, a_dot: ArrayLike) -> tuple[NDArray[np.float64], N
 
 def sigma_dot(a: ArrayLike, a_dot: ArrayLike) -> NDArray[np.float64]:
     """d/dt [R diag(s1, s2) R^T] along a_dot; theta_dot enters only as theta_dot (s1 - s2)."""
-    a = np.asarray(a, dtype=float)
-    a_dot = np.asarray(a_dot, dtype=float)
+    a = np.asarray(a, dtype=np.float64)
+    a_dot = np.asarray(a_dot, dtype=np.float64)
     shear = a_dot[THETA] * (a[S1] - a[S2])
-    body = np.array([[a_dot[S1], shear], [shear, a_dot[S2]]])
+    body: NDArray[np.float64] = np.array([[a_dot[S1], shear], [shear, a_dot[S2]]])
     r = rotation(a[THETA])
     return r @ body @ r.T
 
@@ -59,11 +59,12 @@ def solve_symmetric_lyapunov(sigma: ArrayLike, rate: ArrayLike) -> NDArray[np.fl
     Closed form in the eigenbasis of Sigma: A_jk = rate_jk / (lambda_j + lambda_k), which is bounded by
     |rate| / (2 lambda_min) and is smooth through lambda_1 = lambda_2.
     """
-    sigma = np.asarray(sigma, dtype=float)
-    rate = np.asarray(rate, dtype=float)
+    sigma = np.asarray(sigma, dtype=np.float64)
+    rate = np.asarray(rate, dtype=np.float64)
     lam, vec = np.linalg.eigh(sigma)
     body = vec.T @ rate @ vec
-    return vec @ (body / (lam[:, None] + lam[None, :])) @ vec.T
+    a_mat: NDArray[np.float64] = vec @ (body / (lam[:, None] + lam[None, :])) @ vec.T
+    return a_mat
 
 
 def lyapunov_field_matrix(a: ArrayLike, a_dot: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -77,7 +78,8 @@ def apply_field(
     q: ArrayLike, mu: ArrayLike, mu_dot: NDArray[np.float64], mat: NDArray[np.float64]
 ) -> NDArray[np.float64]:
     """u~_i = mu_dot + A (q_i - mu), for one point (2,) or many (N, 2)."""
-    q = np.asarray(q, dtype=float)
+    q = np.asarray(q, dtype=np.float64)
+    mu = np.asarray(mu)
     dx = q[..., 0] - mu[0]
     dy = q[..., 1] - mu[1]
     ux = mat[0, 0] * dx
@@ -106,7 +108,8 @@ def noncompressive_part(mat: ArrayLike) -> NDArray[np.float64]:
 
     For every vector x, x^T A_+ x >= 0, and A_+ = A where A is already positive semi-definite.
     """
-    mat = np.asarray(mat, dtype=float)
+    mat = np.asarray(mat, dtype=np.float64)
     sym = 0.5 * (mat + mat.T)
     lam, vec = np.linalg.eigh(sym)
-    return (vec * np.maximum(lam, 0.0)) @ vec.T
+    a_plus: NDArray[np.float64] = (vec * np.maximum(lam, 0.0)) @ vec.T
+    return a_plus

@@ -27,16 +27,16 @@ open. This module's rule, which every robot applies to what it senses and nothin
 
 Every quantity in the rule depends only on positions within ``required_sensing_radius`` of the robot that
 uses it (5 R with the default rho = 2 R), and every member of a triad evaluates the same formulas on the
-same numbers, so all three agree on the triad and on lambda bit for bit. ``avoidance_from_pairs`` evaluates the
-rule on any set of positions: one robot runs it on its own view (``skyherd.ground.avoidance``), the simulator
-once on the whole team (``skyherd.sim.team``); they agree robot by robot.
+same numbers, so all three agree on the triad and on lambda bit for bit. ``avoidance_from_pairs`` evaluates
+the rule on any set of positions: one robot runs it on its own view (``skyherd.ground.avoidance``), the
+simulator once on the whole team (``skyherd.sim.team``); they agree robot by robot.
 
 The abstract term needs limiting too (Eq. 15 with authority): no null-space motion can separate a packed
 cluster that the abstract field compresses (the triads conserve the sum of squared distances). A robot in
 danger (closer than D to a neighbour; not merely near) therefore keeps only the non-compressive part of
-the field, u~_i = mu_dot + A_+ (q_i - mu), with
-A_+ the positive semi-definite part of the symmetric field matrix A (``abstraction.field.noncompressive_part``): between two
-robots in danger the abstract term then gives (u~_i - u~_j) . q_ij = q_ij^T A_+ q_ij >= 0.
+the field, u~_i = mu_dot + A_+ (q_i - mu), with A_+ the positive semi-definite part of the symmetric field
+matrix A (``abstraction.field.noncompressive_part``): between two robots in danger the abstract term then
+gives (u~_i - u~_j) . q_ij = q_ij^T A_+ q_ij >= 0.
 """
 
 from __future__ import annotations
@@ -117,7 +117,10 @@ class AvoidanceConfig:
 
     @property
     def required_sensing_radius(self) -> float:
-        """The reach of the rule: max(3 R, rho + 2.5 R, 2 rho + R) (see ``skyherd.ground.avoidance.robot_avoidance``)."""
+        """The reach of the rule: max(3 R, rho + 2.5 R, 2 rho + R).
+
+        See ``skyherd.ground.avoidance.robot_avoidance``.
+        """
         d, rho = self.reach, self.rho
         return max(3 * d, rho + 2.5 * d, 2 * rho + d)
 
@@ -231,7 +234,7 @@ def avoidance_from_pairs(
     near_idx = np.flatnonzero(near)
     r2 = _lexmin_at(n, np.concatenate([near_idx, i, j]), np.concatenate([near_idx, j, i]), r1)
     act = np.flatnonzero((d2 == r2[0][i]) & (d2 == r2[0][j]))
-    for key, r in zip(keys[1:], r2[1:]):
+    for key, r in zip(keys[1:], r2[1:], strict=True):
         ka = key[act]
         act = act[(ka == r[i[act]]) & (ka == r[j[act]])]
     if act.size == 0:
@@ -279,7 +282,7 @@ def avoidance_from_pairs(
     is_act[act] = True
     w_of = np.zeros((n, 2))
     w_of[ai], w_of[aj] = wi, wj
-    for end, other, sgn in ((i, j, 1.0), (j, i, -1.0)):
+    for end, _other, sgn in ((i, j, 1.0), (j, i, -1.0)):
         t = member[end]
         hit = np.flatnonzero((t >= 0) & ~is_act)
         if hit.size:

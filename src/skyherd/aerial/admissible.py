@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from skyherd.abstraction.ellipse import S1, S2
 
-PACKING_DENSITY = np.pi / (2 * np.sqrt(3))
+PACKING_DENSITY: float = np.pi / (2 * np.sqrt(3))
 """eta: the fraction of the plane covered by the hexagonal packing of equal discs."""
 
 

@@ -88,7 +88,10 @@ class AerialAgent:
         return Observation(t, q, self.flight.position, heading=heading, aerial_yaw=self.yaw(t))
 
     def decide(self, t: float, q: Array, heading: Array | None = None) -> AerialDecision:
-        """Observe the reference points q (and headings, for a camera's markers) at time t; return the broadcast."""
+        """Observe the reference points q (and headings, for a camera's markers) at time t.
+
+        Returns the broadcast.
+        """
         return self.decide_on(self.observation(t, q, heading))
 
     def decide_on(self, obs: Observation) -> AerialDecision:
@@ -117,7 +120,10 @@ class AerialAgent:
         return AerialDecision(est, a_des, a_b, a_dot, yaw)
 
     def fly(self, decision: AerialDecision, dt: float) -> Array:
-        """Eq. 4: towards (mu_x, mu_y) of the estimate (hover while nothing is seen), z to the policy's z_des."""
+        """Eq. 4: towards (mu_x, mu_y) of the estimate (hover while nothing is seen).
+
+        z goes to the altitude policy's z_des.
+        """
         est = decision.estimate
         z_des = None
         if self.altitude is not None:

@@ -97,7 +97,7 @@ def covariance_to_a_dot(
     """
     a = a.copy()
     if a[S1] == a[S2]:
-        lam, vec = np.linalg.eigh(sig_dot)
+        _, vec = np.linalg.eigh(sig_dot)
         a[THETA] = np.arctan2(vec[1, 1], vec[0, 1])
     r = rotation(a[THETA])
     body = r.T @ sig_dot @ r

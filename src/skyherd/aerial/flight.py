@@ -1,4 +1,5 @@
-"""The aerial robot's own motion (Eq. 4 and Section IV-C): kinematic, x, y over the team's mean, z to z_des."""
+"""The aerial robot's own motion (Eq. 4 and Section IV-C): kinematic, x, y over the team's mean, z to
+z_des."""
 
 from __future__ import annotations
 
@@ -35,15 +36,18 @@ class AerialRobot:
 
     def velocity(self, mu: ArrayLike) -> NDArray[np.float64]:
         """u_A of Eq. 4 for the current mean estimate."""
-        target = np.array([mu[0], mu[1], self.config.z_des], dtype=float)
-        return np.asarray(self.config.gains) * (target - self.position)
+        mu = np.asarray(mu)
+        target = np.array([mu[0], mu[1], self.config.z_des], dtype=np.float64)
+        u_a: NDArray[np.float64] = np.asarray(self.config.gains) * (target - self.position)
+        return u_a
 
     def step(self, mu: ArrayLike, dt: float, z_des: float | None = None) -> NDArray[np.float64]:
         """Advance by dt, exactly for a target held constant over the step; returns the new position.
 
         ``z_des`` overrides the configured altitude for this step (an altitude policy, Section IV-C)."""
         z = self.config.z_des if z_des is None else z_des
-        target = np.array([mu[0], mu[1], z], dtype=float)
+        mu = np.asarray(mu)
+        target = np.array([mu[0], mu[1], z], dtype=np.float64)
         blend = 1.0 - np.exp(-np.asarray(self.config.gains) * dt)
         self.position = self.position + blend * (target - self.position)
         return self.position

@@ -8,6 +8,7 @@ state is held.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,7 +28,7 @@ class Keyframes:
         if len(self.keys) == 0:
             raise ShapeCommandError("keyframes: at least one key is needed")
         times = [k[0] for k in self.keys]
-        if any(b <= a for a, b in zip(times, times[1:])):
+        if any(b <= a for a, b in itertools.pairwise(times)):
             raise ShapeCommandError(f"keyframes: key times must increase, got {times}")
         for i, k in enumerate(self.keys):
             check_shape_command(np.asarray(k[1:], dtype=float), f"key {i}")

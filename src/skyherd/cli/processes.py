@@ -128,7 +128,7 @@ def _zenoh_options(
 
 def _scenario_and_clock(scenario: str, kw: dict[str, Any]) -> tuple[Any, Any]:
     """The scenario with the shared options applied, and the clock; pops what it reads from ``kw``."""
-    from skyherd.runtime.common import ClockConfig
+    from skyherd.runtime.clock import ClockConfig
 
     sc = resolve_scenario(
         scenario,
@@ -401,3 +401,9 @@ def launch(
         f"{len(lo['ports_open_after'])} of {lo['ports']} ports open"
     )
     console.print(f"wrote {len(paths)} files to {out}/: " + ", ".join(p.name for p in paths))
+
+
+if (
+    __name__ == "__main__"
+):  # ``python -m skyherd.cli.processes ROLE ...``: how the launcher starts its processes
+    cli()

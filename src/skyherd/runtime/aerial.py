@@ -20,7 +20,9 @@ from typing import Any
 import numpy as np
 
 from skyherd.aerial.agent import AerialAgent
-from skyherd.runtime.common import ClockConfig, StopFlag, parse_stop, run_node, write_stats
+from skyherd.runtime.clock import ClockConfig, make_clock
+from skyherd.runtime.common import StopFlag, parse_stop, run_node, write_stats
+from skyherd.sim.compose import build_agent
 from skyherd.sim.scenario import Scenario
 from skyherd.transport.broadcast import SIZE, Broadcast
 from skyherd.transport.messages import BLACKOUT, AerialState, ObservationMsg
@@ -40,8 +42,8 @@ class AerialNode:
         self, scenario: Scenario, options: AerialOptions, zcfg: ZenohConfig, keys: Keys, stop: StopFlag
     ) -> None:
         self.sc, self.opt, self.keys, self.stop = scenario, options, keys, stop
-        self.robot = scenario.robot.build()
-        self.agent = AerialAgent(scenario, self.robot)
+        self.robot = scenario.robot
+        self.agent: AerialAgent = build_agent(scenario)
         """The same aerial robot ``Simulation`` runs: estimation, trajectory, Eq. 20, flight."""
         self.resumed = False
         self.counters = Counters()
@@ -78,7 +80,7 @@ class AerialNode:
                 self.agent.flight.position = np.asarray(obs.aerial, dtype=float).copy()
         t = obs.stamp
         position = self.agent.position.copy()
-        decision = self.agent.decide(t, obs.q, obs.heading)
+        decision = self.agent.decide(t, obs.q, obs.heading)  # the aerial half of ``Simulation.step``
         est, a_des, a_b, a_dot = decision.estimate, decision.a_des, decision.a, decision.a_dot
         flags = 0
         bo = self.opt.blackout
@@ -105,13 +107,13 @@ class AerialNode:
         self.agent.fly(decision, self.sc.dt)
 
     def run(self) -> int:
-        wall = self.opt.clock.kind == "wall"
+        newest_only = not make_clock(self.opt.clock, self.sc.dt).lockstep
         while not self.stop:
             got = self.obs_in.get(0.1)
             if got is None:
                 continue
             obs = got[1]
-            while wall:  # in real time only the newest observation is worth acting on
+            while newest_only:  # in real time only the newest observation is worth acting on
                 newer = self.obs_in.get(0)
                 if newer is None:
                     break

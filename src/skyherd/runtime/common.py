@@ -1,4 +1,4 @@
-"""Pieces every runtime process shares: the scenario, the clock, signals, and the stats file."""
+"""Pieces every runtime process shares: the scenario, signals, and the stats file."""
 
 from __future__ import annotations
 
@@ -7,29 +7,11 @@ import json
 import os
 import signal
 import threading
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
-from skyherd.errors import ScenarioError
+from skyherd.errors import MessageError, ScenarioError
 from skyherd.sim.scenario import Scenario, load_scenario, parse_scenario
-
-ClockKind = Literal["sim", "wall"]
-
-
-@dataclass(frozen=True)
-class ClockConfig:
-    """``sim``: lock-step, the world advances when every live robot answered the step or ``deadline`` (wall
-    seconds) passed. ``wall``: the world ticks in real time every dt (``rate`` = 1 / dt Hz)."""
-
-    kind: ClockKind = "sim"
-    deadline: float = 0.5
-
-    def __post_init__(self) -> None:
-        if self.kind not in ("sim", "wall"):
-            raise ScenarioError(f"--clock must be 'sim' or 'wall', got {self.kind!r}")
-        if not self.deadline > 0:
-            raise ScenarioError(f"--deadline must be positive, got {self.deadline!r}")
 
 
 def load_any_scenario(spec: str | Path) -> Scenario:
@@ -91,7 +73,7 @@ def parse_stop(data: bytes) -> str:
     """The one control message the aerial robot and the robots take: ``stop``; anything else is rejected."""
     text = bytes(data).decode("ascii")
     if text != "stop":
-        raise ValueError(f"unknown control {text[:20]!r}")
+        raise MessageError(f"unknown control {text[:20]!r}")
     return text
 
 

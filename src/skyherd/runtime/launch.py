@@ -23,11 +23,14 @@ from typing import Any
 
 import numpy as np
 
-from skyherd.runtime.common import ClockConfig, die_with_parent
+from skyherd.runtime.clock import ClockConfig
+from skyherd.runtime.common import die_with_parent
 from skyherd.runtime.faults import JUNK, Fault, outcome
 from skyherd.sim import metrics
+from skyherd.sim.artifacts import write_run
+from skyherd.sim.compose import build_trajectory
+from skyherd.sim.record import RecordStats, RunFacts, RunResult, mse_windows, summarize
 from skyherd.sim.scenario import Scenario
-from skyherd.sim.simulator import RunResult
 from skyherd.transport.broadcast import SIZE
 from skyherd.transport.zenoh_bus import (
     Keys,
@@ -137,7 +140,7 @@ class Launcher:
         return [
             sys.executable,
             "-m",
-            "skyherd.runtime",
+            "skyherd.cli.processes",
             role,
             str(self.scenario_path),
             "--team",
@@ -383,7 +386,7 @@ class Launcher:
 
 
 def build_result(launcher: Launcher, info: dict[str, Any]) -> tuple[RunResult, dict[str, np.ndarray]]:
-    """A ``RunResult`` from the world's record, with ``skyherd run``'s summary and the runtime's."""
+    """A ``RunResult`` from the world's record: ``skyherd run``'s summary (``summarize``) and the runtime's."""
     sc, opt = launcher.sc, launcher.opt
     path = launcher.dir / "world.npz"
     if not path.exists():
@@ -391,16 +394,14 @@ def build_result(launcher: Launcher, info: dict[str, Any]) -> tuple[RunResult, d
             f"the world process ended without a record ({path} is missing); its log is "
             f"{launcher.dir / 'logs' / 'world.log'}"
         )
-    rec = np.load(path)
-    arrays = {k.removeprefix("traj_"): rec[k] for k in rec.files if k.startswith("traj_")}
-    net = {k.removeprefix("net_"): rec[k] for k in rec.files if k.startswith("net_")}
-    latency = rec["latency"]
+    with np.load(path) as rec:
+        arrays = {k.removeprefix("traj_"): rec[k] for k in rec.files if k.startswith("traj_")}
+        net = {k.removeprefix("net_"): rec[k] for k in rec.files if k.startswith("net_")}
+        latency = rec["latency"]
+    record = RecordStats.load(path.with_name(path.stem + ".record.npz"))
     world_info = json.loads((launcher.dir / "world.json").read_text())
-    robot = sc.robot.build()
-    trajectory = sc.trajectory.build()
     t = arrays["t"]
-    sq = metrics.squared_errors(arrays["a"], arrays["a_des"])
-    windows = metrics.windows_after_settling(trajectory.segments(sc.duration), sc.metrics.settle)
+    windows = mse_windows(sc, build_trajectory(sc).segments(sc.duration))
     stats = launcher.stats()
     aerial = stats.get("aerial", {})
     duration = len(t) * sc.dt
@@ -447,6 +448,7 @@ def build_result(launcher: Launcher, info: dict[str, Any]) -> tuple[RunResult, d
         "leftovers": info["leftovers"],
         "fault_log": [{k: v for k, v in e.items() if k != "wall"} for e in launcher.fault_log],
     }
+    sq = metrics.squared_errors(arrays["a"], arrays["a_des"])
     faults = []
     for f in opt.faults:
         extra: dict[str, Any] = {}
@@ -468,74 +470,17 @@ def build_result(launcher: Launcher, info: dict[str, Any]) -> tuple[RunResult, d
                 "exit_codes": info["leftovers"]["exit_codes"],
             }
         faults.append(outcome(f, arrays, net, opt.timeout, extra))
-    summary = {
-        "scenario": sc.name,
-        "N": sc.robots,
-        "seed": sc.seed,
-        "dt": sc.dt,
-        "steps": len(t),
-        "duration": sc.duration,
-        "epsilon": robot.epsilon,
-        "delta": sc.delta,
-        "v_min": robot.v_min,
-        "controller": sc.controller.form,
-        "law": sc.controller.law,
-        "estimator": sc.estimator,
-        "mse": metrics.mse(t, sq, windows),
-        "window": [windows[0][0], windows[-1][1]] if windows else None,
-        "windows": [list(w) for w in windows],
-        "mse_whole_run": metrics.mse(t, sq, None),
-        "min_separation": float(net["min_separation"].min()) if len(t) else None,
-        "collisions": int(net["collisions"].sum()) if len(t) else 0,
-        "broadcast_bytes": SIZE,
-        "wall_time": info["wall_time"],
-        "runtime": transport,
-        "faults": faults,
-    }
+    contacts = world_info.get("contacts")
+    facts = RunFacts(
+        wall_time=info["wall_time"],
+        broadcast_bytes=SIZE,
+        contact_stats=None if contacts is None else (int(contacts[0]), int(contacts[1])),
+        shape_raised_steps=aerial.get("shape_raised"),
+        sensing_radius=world_info.get("sensing_radius"),
+    )
+    summary = summarize(sc, record, windows, facts, runtime=transport, faults=faults)
     net["latency"] = latency
-    return RunResult(sc, robot, arrays, summary, windows), net
-
-
-def plot_transport(result: RunResult, net: dict[str, np.ndarray], path: Path) -> Path:
-    """Transport figure: wall time per step, robots live / moving / stopped with the broadcast's age, and
-    (clock wall) the publish-to-command latency."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    t = result.arrays["t"]
-    lat = net.get("latency", np.empty(0))
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-    axes[0].plot(t, net["step_wall"] * 1e3, lw=0.6)
-    axes[0].set(xlabel="t (s)", ylabel="wall time per step (ms)", title="world step, wall time")
-    axes[1].plot(t, net["present"], label="in the world")
-    axes[1].plot(t, net["alive"], label="controller alive")
-    axes[1].plot(t, net["moving"], label="moving")
-    axes[1].plot(t, net["stopped"], label="stopped (no fresh broadcast / no controller)")
-    ax2 = axes[1].twinx()
-    age = np.where(np.isfinite(net["bcast_age"]), net["bcast_age"], np.nan)
-    ax2.plot(t, age, color="0.5", lw=0.8, ls="--")
-    ax2.set_ylabel("age of the newest broadcast (s, dashed)")
-    axes[1].set(xlabel="t (s)", ylabel="robots", title="team and broadcast")
-    axes[1].legend(fontsize=7, loc="lower left")
-    if lat.size:
-        axes[2].hist(lat * 1e3, bins=60)
-        axes[2].set(
-            xlabel="ms",
-            ylabel="commands",
-            title=f"aerial publish -> wheel command\np50 {np.percentile(lat, 50) * 1e3:.2f} ms, "
-            f"p99 {np.percentile(lat, 99) * 1e3:.2f} ms",
-        )
-    else:
-        axes[2].text(
-            0.5, 0.5, "latency is measured with --clock wall", ha="center", transform=axes[2].transAxes
-        )
-        axes[2].set_axis_off()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return RunResult(sc, sc.robot, arrays, summary, windows), net
 
 
 def launch(
@@ -549,25 +494,20 @@ def launch(
 ) -> tuple[RunResult, list[Path]]:
     """Run ``scenario`` as separate processes and write every artifact into ``out`` (``trajectory.npz``
     keeps every ``record_every``-th step; the metrics use every step)."""
-    from skyherd.sim.output import write_npz, write_summary
-
     launcher = Launcher(scenario, out, options)
     info = launcher.run(progress)
     result, net = build_result(launcher, info)
     if record_every > 1:
         result.arrays = {k: v[::record_every] for k, v in result.arrays.items()}
-    out.mkdir(parents=True, exist_ok=True)
-    paths = [write_npz(result, out / "trajectory.npz")]
+    # the team figures need every robot present throughout (membership faults leave NaN slots)
+    present_always = bool(np.all(np.isfinite(result.arrays["q"])))
+    paths = write_run(result, out, figures=figures and present_always, animation=animation)
     np.savez_compressed(out / "transport.npz", **net)
-    paths.append(out / "transport.npz")
+    paths.insert(-1, out / "transport.npz")
     if figures:
-        from skyherd.viz import figures as fig
+        from skyherd.viz.transport_figures import plot_transport
 
-        present_always = bool(np.all(np.isfinite(result.arrays["q"])))
-        if present_always:
-            paths += fig.write_figures(result, out, animation=animation)
-        paths.append(plot_transport(result, net, out / "transport.png"))
-    paths.append(write_summary(result.summary, out / "summary.json"))
+        paths.insert(-1, plot_transport(result, net, out / "transport.png"))
     return result, paths
 
 
@@ -578,4 +518,4 @@ def sigterm_as_interrupt() -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
-__all__ = ["JUNK", "LaunchOptions", "Launcher", "build_result", "launch", "plot_transport"]
+__all__ = ["JUNK", "LaunchOptions", "Launcher", "build_result", "launch"]

@@ -1,13 +1,13 @@
 """``skyherd robot``: one ground robot's controller as its own process.
 
 It hears two things: the aerial robot's broadcast (the same for every robot) and the tracker's report
-of its own pose and its neighbours' positions. From them it evaluates ``ground_command``, the very
-function ``skyherd run`` evaluates on the stacked team (a single robot is its (2,) case), with the
-avoidance term when ``skyherd.abstraction.nullspace`` is present, and publishes its wheel speeds, also as a
-ROS 2 ``Twist``.
+of its own pose and its neighbours' positions. From them it runs ``skyherd.ground.law.robot_step``, the
+very function ``skyherd run`` evaluates on the stacked team (a single robot is its (2,) case), with its
+own view of its neighbours for avoidance, and publishes its wheel speeds, also as a ROS 2 ``Twist``.
+When it answers is the robot's half of the step's exchange (``skyherd.runtime.lockstep.RobotTurn``).
 
-Faults it survives: a missed broadcast (it holds the last one and extrapolates a along a_dot to the
-pose's time), no broadcast for longer than ``timeout`` (it stops: both wheels 0), and anything on its
+Faults it survives: a missed broadcast (it holds the last one and ``robot_step`` extrapolates a along a_dot
+to the pose's time), no broadcast for longer than ``timeout`` (it stops: both wheels 0), and anything on its
 keys that is not a valid message (counted, dropped).
 """
 
@@ -15,39 +15,24 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from skyherd.abstraction.nullspace import in_danger, robot_avoidance
-from skyherd.ground.controller import ground_command
-from skyherd.ground.motor import wheels_to_unicycle
-from skyherd.model.diffdrive import DiffDrive
-from skyherd.runtime.common import ClockConfig, StopFlag, parse_stop, run_node, write_stats
+from skyherd.ground.avoidance import SensedNeighbours
+from skyherd.ground.law import GroundCommand, GroundConfig, robot_step
+from skyherd.model.diffdrive import wheels_to_unicycle
+from skyherd.runtime.clock import ClockConfig, make_clock
+from skyherd.runtime.common import StopFlag, parse_stop, run_node, write_stats
+from skyherd.runtime.lockstep import RobotTurn
+from skyherd.sim.compose import ground_config
 from skyherd.sim.scenario import Scenario
 from skyherd.transport import cdr
 from skyherd.transport.broadcast import Broadcast
 from skyherd.transport.messages import EXTRAPOLATED, LEAVING, ON_BROADCAST, STOPPED, Pose, Wheels
 from skyherd.transport.zenoh_bus import Counters, Inbox, Keys, ZenohConfig, close_quietly, open_session
-
-Avoidance = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, bool]]
-
-
-def load_avoidance(scenario: Scenario, robot: DiffDrive) -> Avoidance | None:
-    """(u^_i, in danger) from the robot's own view: ``robot_avoidance`` and ``in_danger`` (Eqs. 12-19),
-    the one-robot form of the rule the simulator evaluates on the team; None with avoidance off."""
-    if not scenario.avoidance.enabled:
-        return None
-    config = scenario.avoidance_config(robot)
-
-    def avoid(q: np.ndarray, nb: np.ndarray) -> tuple[np.ndarray, bool]:
-        u_hat = np.asarray(robot_avoidance(q, nb, config), dtype=float).reshape(2)
-        return u_hat, bool(in_danger(q, nb, config))
-
-    return avoid
 
 
 @dataclass(frozen=True)
@@ -65,34 +50,12 @@ class RobotOptions:
     stats: Path | None = None
 
 
-def extrapolate(msg: Broadcast, t: float) -> Broadcast:
-    """The last broadcast carried to time t: a moves along a_dot, a_dot is held (shape kept positive)."""
-    age = t - msg.stamp
-    a = msg.a + age * msg.a_dot
-    a[3:] = np.maximum(a[3:], 1e-6)
-    return Broadcast(stamp=t, a=a, a_dot=msg.a_dot, seq=msg.seq)
-
-
-def decide(
-    pose: Pose,
-    last: Broadcast | None,
-    scenario: Scenario,
-    robot: Any,
-    timeout: float,
-    avoidance: Avoidance | None,
-) -> tuple[Any, int]:
-    """(GroundCommand or None to stop, flags) for this pose and the newest broadcast held."""
-    if last is None or pose.stamp - last.stamp > timeout + 1e-9:
-        return None, STOPPED
-    flags = 0
-    msg = last
-    if pose.stamp - last.stamp > 1e-9:
-        msg, flags = extrapolate(last, pose.stamp), EXTRAPOLATED
-    if avoidance is None:
-        cmd = ground_command(pose.q, pose.heading, msg, robot, scenario.controller.law)
-    else:  # a robot in danger keeps only the non-compressive part of the field (``hold``)
-        u_hat, danger = avoidance(pose.q, pose.neighbours)
-        cmd = ground_command(pose.q, pose.heading, msg, robot, scenario.controller.law, u_hat, hold=danger)
+def decide(pose: Pose, last: Broadcast | None, config: GroundConfig) -> tuple[GroundCommand, int]:
+    """The robot's law (``robot_step``) for this pose, its own view of its neighbours and the newest
+    broadcast held, and the flags that say how the broadcast was used (stopped, extrapolated)."""
+    view = SensedNeighbours(pose.q, pose.neighbours)
+    cmd = robot_step(pose.q, pose.heading, last, config, view, t=pose.stamp)
+    flags = (STOPPED if cmd.stopped else 0) | (EXTRAPOLATED if cmd.extrapolated else 0)
     return cmd, flags
 
 
@@ -103,15 +66,15 @@ class RobotNode:
         self, scenario: Scenario, options: RobotOptions, zcfg: ZenohConfig, keys: Keys, stop: StopFlag
     ) -> None:
         self.sc, self.opt, self.keys, self.stop = scenario, options, keys, stop
-        self.robot = scenario.robot.build()
-        self.avoidance = load_avoidance(scenario, self.robot)
+        self.robot = scenario.robot
+        self.ground = ground_config(scenario, options.timeout)
+        """This robot's law: body, field form, avoidance rule, broadcast timeout (``ground.law``)."""
+        self.turn = RobotTurn(make_clock(options.clock, scenario.dt))
         self.rng = np.random.default_rng([scenario.seed, options.robot_id, 7])
         self.counters = Counters()
         self.lock = threading.Lock()
         self.cond = threading.Condition(self.lock)
         self.last: Broadcast | None = None
-        self.seen_seq = -1
-        self.used_seq = -1
         self.pose: Pose | None = None
         self.dropped = self.computed = self.stopped = self.extrapolated = 0
         self.session = open_session(zcfg)
@@ -148,38 +111,27 @@ class RobotNode:
     # -- receiving -------------------------------------------------------------------------------------
     def _on_broadcast(self, _key: str, msg: Broadcast) -> None:
         with self.cond:
-            self.seen_seq = max(self.seen_seq, msg.seq)
+            self.turn.seen_seq = max(self.turn.seen_seq, msg.seq)
             if self.opt.drop > 0 and self.rng.random() < self.opt.drop:
                 self.dropped += 1
             elif self.last is None or msg.stamp >= self.last.stamp:
                 # the newest by the world's clock wins (a late, reordered one is not taken back)
                 self.last = msg
             self.cond.notify_all()
-            pose = self.pose
-            if (
-                self.opt.clock.kind == "wall"
-                and pose is not None
-                and self.last is msg
-                and pose.stamp >= msg.stamp - 1e-9
-            ):
+            if self.pose is not None and self.turn.on_broadcast(msg, self.last, self.pose):
                 # real time: the pose of this tick is in, act on the broadcast at once
-                self._publish(pose, ON_BROADCAST)
-                self.used_seq = msg.seq
+                self._publish(self.pose, ON_BROADCAST)
 
     # -- deciding and publishing -----------------------------------------------------------------------
     def _publish(self, pose: Pose, extra_flags: int = 0) -> None:
         """Decide and publish for ``pose`` (caller holds the lock)."""
-        cmd, flags = decide(pose, self.last, self.sc, self.robot, self.opt.timeout, self.avoidance)
+        cmd, flags = decide(pose, self.last, self.ground)
         flags |= extra_flags
         self.computed += 1
-        if cmd is None:
-            self.stopped += 1
-            left = right = 0.0
-            u_t = u_h = np.zeros(2)
-        else:
-            self.extrapolated += bool(flags & EXTRAPOLATED)
-            left, right = float(cmd.left), float(cmd.right)
-            u_t, u_h = np.asarray(cmd.u_tilde, float), np.asarray(cmd.u_hat, float)
+        self.stopped += cmd.stopped
+        self.extrapolated += cmd.extrapolated
+        left, right = float(cmd.left), float(cmd.right)
+        u_t, u_h = np.asarray(cmd.u_tilde, float), np.asarray(cmd.u_hat, float)
         seq = -1 if self.last is None else self.last.seq
         msg = Wheels(
             stamp=pose.stamp,
@@ -214,7 +166,6 @@ class RobotNode:
     def run(self) -> int:
         self._handshake()
         self.token = self.session.liveliness().declare_token(self.keys.alive("robot", self.opt.robot_id))
-        sim = self.opt.clock.kind == "sim"
         while not self.stop:
             got = self.pose_in.get(0.1)
             if got is None:
@@ -227,24 +178,10 @@ class RobotNode:
                 pose = newer[1]
             with self.cond:
                 self.pose = pose
-                if sim:
-                    if pose.bcast_seq > self.seen_seq:
-                        # lock-step: the broadcast of this step is on its way; wait for it (or the deadline)
-                        self.cond.wait_for(
-                            lambda: self.seen_seq >= pose.bcast_seq or bool(self.stop),
-                            timeout=self.opt.clock.deadline,
-                        )
-                    self._publish(pose)
-                    continue
-                # real time: one command per tick, on whichever of pose and broadcast comes second;
-                # a pose whose broadcast is overdue by more than a period is answered alone
-                last = self.last
-                fresh = last is not None and last.stamp >= pose.stamp - 1e-9
-                if fresh and last.seq != self.used_seq:
-                    self._publish(pose, ON_BROADCAST)
-                    self.used_seq = last.seq
-                elif last is None or pose.stamp - last.stamp > 1.5 * self.sc.dt:
-                    self._publish(pose)
+                self.turn.wait_for_broadcast(self.cond, pose, self.stop.event)
+                flags = self.turn.on_pose(pose, self.last)
+                if flags is not None:
+                    self._publish(pose, flags)
         leaving = self.stop.signal is not None
         if leaving and self.pose is not None:
             with self.cond:
@@ -275,7 +212,7 @@ class RobotNode:
             "stopped": self.stopped,
             "extrapolated": self.extrapolated,
             "broadcasts_dropped": self.dropped,
-            "avoidance": self.avoidance is not None,
+            "avoidance": self.ground.avoidance is not None,
             **self.counters.as_dict(),
         }
 

@@ -1,21 +1,14 @@
 """``skyherd world``: the simulated plant and the overhead tracker, standing in for real robots.
 
-It owns the ``KinematicWorld`` (``make_world``, started from the same ``initial_poses`` as ``skyherd
-run``) and, every step, tells the aerial robot what its camera sees (``ObservationMsg``), tells each
-live robot its own pose and its neighbours' positions within ``sensing_radius`` (``Pose``), and takes
-each robot's wheel speeds (``Wheels``). It records what happened for the run's artifacts.
-
-Clocks:
-
-* ``sim`` (lock-step): step k is integrated once the aerial robot has answered observation k and
-  every live robot has answered pose k, or when ``deadline`` wall seconds have passed. Who is live is
-  Zenoh's liveliness (a killed process's token disappears with its connection), so a dead process
-  costs no waiting. With nobody failing, the run is deterministic.
-* ``wall``: the world integrates every dt of real time with the newest commands it holds.
+It owns the world that ``skyherd.sim.compose.build_world`` makes (started from the same poses as
+``skyherd run``) and, every step, offers the aerial robot what its camera sees (``ObservationMsg``), tells
+each live robot its own pose and its neighbours' positions within ``sensing_radius`` (``Pose``), and takes
+each robot's wheel speeds (``Wheels``); the exchange of a step is ``skyherd.runtime.lockstep``, its pace
+the clock's (``skyherd.runtime.clock``), the team's membership ``skyherd.runtime.membership``. Every step
+goes to the same ``Recorder`` as ``skyherd run``'s, whose record the launcher summarises.
 
 A robot whose process is gone has stopped motors (wheels 0) until it is back; a robot that is alive but
-late keeps its last command. A robot that announces it is leaving is taken out of the world; a robot
-that appears under a new id is put into it, clear of the others.
+late keeps its last command.
 """
 
 from __future__ import annotations
@@ -23,18 +16,22 @@ from __future__ import annotations
 import json
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from skyherd.aerial.estimator import Observation, TruthEstimator
-from skyherd.runtime.common import ClockConfig, StopFlag, run_node, write_stats
-from skyherd.sim import metrics
+from skyherd.aerial.estimator import TruthEstimator
+from skyherd.model.observation import Observation
+from skyherd.runtime.clock import ClockConfig, make_clock
+from skyherd.runtime.common import StopFlag, run_node, write_stats
+from skyherd.runtime.lockstep import Commands, await_aerial, await_wheels, commands_for
+from skyherd.runtime.membership import Membership
+from skyherd.sim.compose import build_trajectory, build_world
+from skyherd.sim.record import Recorder, StepRecord
 from skyherd.sim.scenario import Scenario
-from skyherd.sim.simulator import initial_poses
 from skyherd.transport.broadcast import Broadcast
 from skyherd.transport.messages import (
     BLACKOUT,
@@ -56,7 +53,9 @@ from skyherd.transport.zenoh_bus import (
     close_quietly,
     open_session,
 )
-from skyherd.world import make_world
+
+TRANSPORT_SERIES = ("alive", "moving", "stopped", "bcast_age", "step_wall", "aerial_alive")
+"""Per-step figures of the transport that the world records beside the run's record (transport.npz)."""
 
 
 @dataclass(frozen=True)
@@ -69,29 +68,10 @@ class WorldOptions:
     """Robots that must be live before step 0 (default: the scenario's count)."""
     startup: float = 90.0
     record: Path | None = None
-    """Where the run's record goes (``.npz``, with a ``.json`` beside it)."""
+    """Where the run's record goes (``.npz``, with ``.record.npz`` and ``.json`` beside it)."""
     stats: Path | None = None
     holds: tuple[float, ...] = ()
     """Lock-step: times at which the world stops and waits for a ``go`` (the launcher's fault times)."""
-
-
-@dataclass
-class _Step:
-    t: float
-    ids: np.ndarray
-    q: np.ndarray
-    pose: np.ndarray
-    wheels: np.ndarray
-    u_tilde: np.ndarray
-    u_hat: np.ndarray
-    flags: np.ndarray
-    a: np.ndarray
-    a_des: np.ndarray
-    a_est: np.ndarray
-    a_dot: np.ndarray
-    aerial: np.ndarray
-    n_seen: int
-    extra: dict[str, float] = field(default_factory=dict)
 
 
 class WorldNode:
@@ -99,20 +79,18 @@ class WorldNode:
         self, scenario: Scenario, options: WorldOptions, zcfg: ZenohConfig, keys: Keys, stop: StopFlag
     ) -> None:
         self.sc, self.opt, self.keys, self.stop = scenario, options, keys, stop
-        self.robot = scenario.robot.build()
-        self.trajectory = scenario.build_trajectory(self.robot)
+        self.robot = scenario.robot
+        self.trajectory = build_trajectory(scenario)
         self.dt = scenario.dt
-        rng = np.random.default_rng(scenario.seed)
-        self.world = make_world(scenario, initial_poses(scenario, rng), self.robot)
-        self.ids: list[int] = list(range(scenario.robots))
+        self.clock = make_clock(options.clock, self.dt)
+        self.world = build_world(scenario)
+        self.team = Membership(scenario.robots, self.robot)
         self.truth = TruthEstimator()
         # the robots sense as far as their avoidance rule needs (its own radius) unless told otherwise
         rule_radius = float(scenario.avoidance_config(self.robot).radius)
         self.radius = options.sensing_radius or rule_radius
         self.counters = Counters()
         self.last_cmd: dict[int, Wheels] = {}
-        self.leaving: set[int] = set()
-        self.departed: set[int] = set()
         self.events: list[dict[str, Any]] = []
         self.latest_bcast: Broadcast | None = None
         self.bcast_count = 0
@@ -122,6 +100,9 @@ class WorldNode:
         self.pub_times: dict[int, float] = {}
         self.cmd_times: list[tuple[int, float]] = []
         self.deadline_misses = 0
+        self.recorder = Recorder(2 * self.robot.epsilon)
+        self.transport: dict[str, list[float]] = {key: [] for key in TRANSPORT_SERIES}
+        self.flags: list[tuple[list[int], np.ndarray]] = []
         self.session = open_session(zcfg)
         self.obs_pub = self.session.declare_publisher(keys.obs)
         self.status_pub = self.session.declare_publisher(keys.status)
@@ -143,7 +124,7 @@ class WorldNode:
             keep=False,
         )
         self.returns: dict[str, float] = {}
-        self.holds = sorted(options.holds) if options.clock.kind == "sim" else []
+        self.holds = self.clock.holds(options.holds)
         self.go = threading.Event()
         self.go_t: float | None = None
         self.ctl_in = Inbox(
@@ -156,7 +137,6 @@ class WorldNode:
             keep=False,
         )
         self.live = Liveliness(self.session, keys, on_change=self._on_live)
-        self.records: list[_Step] = []
 
     # -- callbacks -------------------------------------------------------------------------------------
     def _on_broadcast(self, _key: str, msg: Broadcast) -> None:
@@ -173,8 +153,17 @@ class WorldNode:
         else:
             self.returns[str(msg["return"])] = float(msg["at"])
 
+    def _on_live(self, name: str, up: bool) -> None:
+        self.events.append({"wall": time.monotonic(), "who": name, "up": up})
+        if not up and name.startswith("robot/"):
+            try:
+                self.team.gone(int(name.split("/")[1]))
+            except ValueError:
+                pass
+
+    # -- the launcher's faults (lock-step) -------------------------------------------------------------
     def _hold(self, k: int, t: float) -> None:
-        """Lock-step: at a hold time, wait (up to ``startup`` s) until the launcher has done its faults."""
+        """At a hold time, wait (up to ``startup`` s) until the launcher has done its faults."""
         if not self.holds or t < self.holds[0] - 1e-9:
             return
         while self.holds and t >= self.holds[0] - 1e-9:
@@ -188,61 +177,27 @@ class WorldNode:
                     return
 
     def _await_returns(self, t: float) -> None:
-        """Lock-step: a process announced to (re)start at time t holds the world there until it is live,
-        so that its start-up time, in wall seconds, is no time at all on the simulated clock."""
+        """A process announced to (re)start at time t holds the world there until it is live, so that its
+        start-up time, in wall seconds, is no time at all on the simulated clock."""
         due = [name for name, at in list(self.returns.items()) if at <= t + 1e-9]
         if due:
-            self._status(int(round(t / self.dt)), t, "running")
+            self._status(round(t / self.dt), t, "running")
         for name in due:
-            self.live.wait_for(lambda alive: name in alive or bool(self.stop), self.opt.startup)
+            self.live.wait_for(lambda alive, name=name: name in alive or bool(self.stop), self.opt.startup)
             self.returns.pop(name, None)
-
-    def _on_live(self, name: str, up: bool) -> None:
-        self.events.append({"wall": time.monotonic(), "who": name, "up": up})
-        if not up and name.startswith("robot/"):
-            try:
-                self.departed.discard(int(name.split("/")[1]))
-            except ValueError:
-                pass
 
     # -- membership ------------------------------------------------------------------------------------
     def _membership(self, alive: set[int]) -> None:
         """Take out robots that left, put in robots that appeared; rebuild the world only if needed."""
-        gone = [i for i in self.ids if i in self.leaving]
-        new = sorted(
-            i for i in alive if i not in self.ids and i not in self.departed and i not in self.leaving
-        )
-        if not gone and not new:
-            self.leaving.clear()
+        poses, refused = self.team.update(alive, self.world.poses())
+        if refused is not None:
+            self.counters.errors.append(refused)
+        if poses is None:
             return
-        poses = self.world.poses()
-        keep = [r for r, i in enumerate(self.ids) if i not in self.leaving]
-        ids = [self.ids[r] for r in keep]
-        poses = poses[keep]
-        for i in new:
-            poses = np.vstack([poses, self._spawn_pose(poses)])
-            ids.append(i)
-        if len(ids) < 3:
-            self.counters.errors.append(f"team would shrink to {len(ids)} robots; kept as is")
-            self.leaving.clear()
-            return
-        for i in gone:
-            self.departed.add(i)
-            self.last_cmd.pop(i, None)
-        self.leaving.clear()
-        self.ids = ids
-        self.world = make_world(self.sc, poses, self.robot)
-
-    def _spawn_pose(self, poses: np.ndarray) -> np.ndarray:
-        """A start just outside the team, on the side facing +x, clear of every robot by 4 epsilon."""
-        q = poses[:, :2] + self.robot.offset * np.column_stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])])
-        centre = q.mean(axis=0)
-        reach = float(np.max(np.linalg.norm(q - centre, axis=1))) + 4 * self.robot.epsilon
-        for angle in np.linspace(0, 2 * np.pi, 24, endpoint=False):
-            p = centre + reach * np.array([np.cos(angle), np.sin(angle)])
-            if np.min(np.linalg.norm(q - p, axis=1)) > 4 * self.robot.epsilon:
-                return np.array([p[0] - self.robot.offset, p[1], 0.0])
-        return np.array([centre[0] + reach + 1.0, centre[1], 0.0])
+        for i in list(self.last_cmd):
+            if i not in self.team.ids:
+                self.last_cmd.pop(i)
+        self.world = build_world(self.sc, poses)
 
     # -- one step --------------------------------------------------------------------------------------
     def _pose_pub(self, i: int) -> Any:
@@ -252,37 +207,28 @@ class WorldNode:
         return pub
 
     def _publish(self, k: int, t: float, alive: set[int], bcast_seq: int) -> list[int]:
-        q, h = self.world.q, self.world.heading
-        targets = [r for r, i in enumerate(self.ids) if i in alive]
+        """Each live robot's own pose and its neighbours within the sensing radius (the tracker's report)."""
+        q, h, ids = self.world.q, self.world.heading, self.team.ids
+        targets = [r for r, i in enumerate(ids) if i in alive]
         if not targets:
             return []
-        tree = cKDTree(q)
-        near = tree.query_ball_point(q[targets], self.radius)
-        for r, nb in zip(targets, near):
+        near = cKDTree(q).query_ball_point(q[targets], self.radius)
+        for r, nb in zip(targets, near, strict=True):
             others = [j for j in nb if j != r]
             msg = Pose(
-                stamp=t,
-                step=k,
-                robot=self.ids[r],
-                q=q[r],
-                heading=h[r],
-                neighbours=q[others],
-                bcast_seq=bcast_seq,
+                stamp=t, step=k, robot=ids[r], q=q[r], heading=h[r], neighbours=q[others], bcast_seq=bcast_seq
             )
-            self._pose_pub(self.ids[r]).put(msg.to_bytes())
-        return [self.ids[r] for r in targets]
+            self._pose_pub(ids[r]).put(msg.to_bytes())
+        return [ids[r] for r in targets]
 
     def _observe(self, k: int, t: float) -> None:
         aerial = self.aerial_pos if self.aerial_known else np.full(3, np.nan)
-        self.obs_pub.put(
-            ObservationMsg(
-                stamp=t, step=k, q=self.world.q, heading=self.world.heading, aerial=aerial
-            ).to_bytes()
-        )
+        msg = ObservationMsg(stamp=t, step=k, q=self.world.q, heading=self.world.heading, aerial=aerial)
+        self.obs_pub.put(msg.to_bytes())
 
     def _take_wheels(self, msg: Wheels) -> None:
         if msg.flags & LEAVING:
-            self.leaving.add(msg.robot)
+            self.team.leaving.add(msg.robot)
         if msg.flags & ON_BROADCAST and msg.bcast_seq >= 0:
             self.cmd_times.append((msg.bcast_seq, msg.sent_at))
 
@@ -293,105 +239,96 @@ class WorldNode:
         if not st.flags & BLACKOUT:
             self.pub_times[st.seq] = st.sent_at
 
-    def _wait_aerial(self, k: int) -> AerialState | None:
-        end = time.monotonic() + self.opt.clock.deadline
-        while time.monotonic() < end and not self.stop:
-            got = self.state_in.get(0.005)
-            if got is not None:
-                self._take_state(got[1])
-                if got[1].seq == k:
-                    return got[1]
-            elif not self.live.is_alive("aerial"):
-                return None
-        self.deadline_misses += 1
-        return None
-
-    def _wait_wheels(self, k: int, pending: set[int], got: dict[int, Wheels]) -> None:
-        end = time.monotonic() + self.opt.clock.deadline
-        while pending and not self.stop:
-            remaining = end - time.monotonic()
-            if remaining <= 0:
-                self.deadline_misses += 1
-                return
-            item = self.wheels_in.get(min(remaining, 0.005))
-            if item is None:
-                pending &= self.live.robots()
-                continue
+    def _drain(self) -> None:
+        """Everything that arrived since the last look: the newest command of each robot, the aerial state."""
+        while (item := self.wheels_in.get(0)) is not None:
             msg = item[1]
             self._take_wheels(msg)
-            if msg.step == k and msg.robot in pending:
-                got[msg.robot] = msg
-                pending.discard(msg.robot)
+            if msg.robot in self.team.ids:
+                prev = self.last_cmd.get(msg.robot)
+                if prev is None or msg.step >= prev.step or msg.sent_at > prev.sent_at:
+                    self.last_cmd[msg.robot] = msg
+        while (item := self.state_in.get(0)) is not None:
+            self._take_state(item[1])
 
-    def _apply(self, t: float, alive: set[int], got: dict[int, Wheels]) -> tuple[np.ndarray, np.ndarray]:
-        """Wheel speeds per row: this step's answer, else the last one held while alive, else stopped."""
-        n = len(self.ids)
-        wheels, u_t, u_h = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2))
-        flags = np.zeros(n, dtype=np.int64)
-        for r, i in enumerate(self.ids):
-            msg = got.get(i)
-            if msg is not None:
-                self.last_cmd[i] = msg
-            elif i in alive:
-                msg = self.last_cmd.get(i)
-            if msg is None:
-                flags[r] = STOPPED | 256  # 256: no controller
-                continue
-            wheels[r] = (msg.left, msg.right)
-            u_t[r], u_h[r], flags[r] = msg.u_tilde, msg.u_hat, msg.flags
-        self._cmd = (wheels, u_t, u_h, flags)
-        return wheels[:, 0].copy(), wheels[:, 1].copy()
+    def _exchange(self, k: int, t: float) -> tuple[set[int], dict[int, Wheels]]:
+        """Steps 1-4 of the exchange (``skyherd.runtime.lockstep``): who was alive, and the answers."""
+        lockstep, window = self.clock.lockstep, self.clock.answer_window
+        if lockstep:
+            self._hold(k, t)
+            self._await_returns(t)
+        self._drain()
+        alive = self.live.robots()
+        self._membership(alive)
+        self._observe(k, t)
+        st = None
+        if lockstep and self.live.is_alive("aerial"):
+            st, missed = await_aerial(self.state_in, self.live, k, window, self.stop.event, self._take_state)
+            self.deadline_misses += missed
+        if st is not None and not st.flags & BLACKOUT:
+            bcast_seq = k  # the broadcast of this very step is on its way to every robot
+        else:
+            bcast_seq = self.latest_bcast.seq if self.latest_bcast is not None else -1
+        targets = self._publish(k, t, alive, bcast_seq)
+        got: dict[int, Wheels] = {}
+        if lockstep:
+            got, complete = await_wheels(
+                self.wheels_in, self.live, k, set(targets), window, self.stop.event, self._take_wheels
+            )
+            self.deadline_misses += not complete
+        else:
+            self.deadline_misses += not self.clock.end_period(k, self.stop.event)
+            self._drain()
+        return alive, got
 
-    def _record(self, k: int, t: float, wall: float, alive: set[int]) -> None:
+    def _record(self, t: float, cmd: Commands, wall: float, alive: set[int]) -> None:
         q = self.world.q.copy()
-        wheels, u_t, u_h, flags = self._cmd
         a = self.truth.estimate(Observation(t, q, self.aerial_pos, heading=self.world.heading)).a
         a_des, _ = self.trajectory(t)
         b = self.latest_bcast
-        a_est = b.a if b is not None else np.full(5, np.nan)
-        a_dot = b.a_dot if b is not None else np.full(5, np.nan)
-        age = t - b.stamp if b is not None else np.inf
-        moving = int(np.count_nonzero(np.any(wheels != 0, axis=1)))
-        self.records.append(
-            _Step(
-                t,
-                np.array(self.ids),
-                q,
-                self.world.poses(),
-                wheels,
-                u_t,
-                u_h,
-                flags,
-                a,
-                np.asarray(a_des, float),
-                a_est.copy(),
-                a_dot.copy(),
-                self.aerial_pos.copy(),
-                self.n_seen,
-                {
-                    "alive": len(alive & set(self.ids)),
-                    "moving": moving,
-                    "stopped": int(np.count_nonzero(flags & STOPPED)),
-                    "bcast_age": age,
-                    "step_wall": wall,
-                    "aerial_alive": float(self.live.is_alive("aerial")),
-                },
+        ids = np.array(self.team.ids)
+        self.recorder.add(
+            StepRecord(
+                t=t,
+                q=q,
+                pose=self.world.poses(),
+                a=a,
+                a_des=np.asarray(a_des, float),
+                a_est=b.a.copy() if b is not None else np.full(5, np.nan),
+                a_dot_cmd=b.a_dot.copy() if b is not None else np.full(5, np.nan),
+                u_tilde=cmd.u_tilde,
+                u_hat=cmd.u_hat,
+                wheels=cmd.wheels,
+                aerial=self.aerial_pos.copy(),
+                n_seen=self.n_seen,
+                ids=ids,
             )
         )
+        extra = {
+            "alive": len(alive & set(self.team.ids)),
+            "moving": int(np.count_nonzero(np.any(cmd.wheels != 0, axis=1))),
+            "stopped": int(np.count_nonzero(cmd.flags & STOPPED)),
+            "bcast_age": t - b.stamp if b is not None else np.inf,
+            "step_wall": wall,
+            "aerial_alive": float(self.live.is_alive("aerial")),
+        }
+        for key, value in extra.items():
+            self.transport[key].append(float(value))
+        self.flags.append((self.team.ids.copy(), cmd.flags))
 
     def _status(self, k: int, t: float, state: str = "running") -> None:
-        self.status_pub.put(json.dumps({"state": state, "step": k, "t": t, "robots": len(self.ids)}).encode())
+        robots = len(self.team.ids)
+        self.status_pub.put(json.dumps({"state": state, "step": k, "t": t, "robots": robots}).encode())
 
-    # -- the loops -------------------------------------------------------------------------------------
+    # -- the loop --------------------------------------------------------------------------------------
     def wait_for_team(self) -> None:
         expect = self.sc.robots if self.opt.expect is None else self.opt.expect
         want = {f"robot/{i}" for i in range(expect)} | {"aerial"}
         deadline = time.monotonic() + self.opt.startup
         ready = False
         while not ready and not self.stop and time.monotonic() < deadline:  # polled, so a stop ends the wait
-            ready = self.live.wait_for(
-                lambda alive: want <= alive, min(0.1, max(deadline - time.monotonic(), 0.0))
-            )
+            left = min(0.1, max(deadline - time.monotonic(), 0.0))
+            ready = self.live.wait_for(lambda alive: want <= alive, left)
         if not ready and not self.stop:
             missing = sorted(want - self.live.snapshot())
             raise TransportError(
@@ -402,120 +339,39 @@ class WorldNode:
     def run(self) -> int:
         self._status(-1, 0.0, "waiting")
         self.wait_for_team()
-        if self.opt.clock.kind == "sim":
-            self._run_lockstep()
-        else:
-            self._run_wall()
-        if self.stop and len(self.records) < self.sc.steps:
+        self.clock.start()
+        for k in range(self.sc.steps):
+            if self.stop:
+                break
+            w0 = time.perf_counter()
+            t = self.clock.time(k)
+            alive, got = self._exchange(k, t)
+            cmd = commands_for(self.team.ids, got, self.last_cmd, self.live.robots())
+            self._record(t, cmd, time.perf_counter() - w0, alive)
+            self.world.step(cmd.wheels[:, 0].copy(), cmd.wheels[:, 1].copy(), self.dt)
+            if self.clock.lockstep or k % 5 == 0:
+                self._status(k, t)
+        done = self.recorder.steps
+        if self.stop and done < self.sc.steps:
             # stopped before the end (Ctrl-C, SIGTERM or a stop message): say so, with the shell's code
-            self._status(len(self.records), len(self.records) * self.dt, "stopped")
+            self._status(done, done * self.dt, "stopped")
             return 130
-        self._status(len(self.records), len(self.records) * self.dt, "done")
+        self._status(done, done * self.dt, "done")
         return 0
 
-    def _run_lockstep(self) -> None:
-        for k in range(self.sc.steps):
-            if self.stop:
-                break
-            w0 = time.perf_counter()
-            t = k * self.dt
-            self._hold(k, t)
-            self._await_returns(t)
-            self._drain()
-            alive = self.live.robots()
-            self._membership(alive)
-            self._observe(k, t)
-            st = self._wait_aerial(k) if self.live.is_alive("aerial") else None
-            if st is not None and not st.flags & BLACKOUT:
-                bcast_seq = k
-            else:
-                bcast_seq = self.latest_bcast.seq if self.latest_bcast is not None else -1
-            targets = self._publish(k, t, alive, bcast_seq)
-            got: dict[int, Wheels] = {}
-            self._wait_wheels(k, set(targets), got)
-            left, right = self._apply(t, self.live.robots(), got)
-            self._record(k, t, time.perf_counter() - w0, alive)
-            self.world.step(left, right, self.dt)
-            self._status(k, t)
-
-    def _drain(self) -> None:
-        while (item := self.wheels_in.get(0)) is not None:
-            msg = item[1]
-            self._take_wheels(msg)
-            if msg.robot in self.ids:
-                prev = self.last_cmd.get(msg.robot)
-                if prev is None or msg.step >= prev.step or msg.sent_at > prev.sent_at:
-                    self.last_cmd[msg.robot] = msg
-        while (item := self.state_in.get(0)) is not None:
-            self._take_state(item[1])
-
-    def _run_wall(self) -> None:
-        tick = time.monotonic()
-        for k in range(self.sc.steps):
-            if self.stop:
-                break
-            w0 = time.perf_counter()
-            t = k * self.dt
-            self._drain()
-            alive = self.live.robots()
-            self._membership(alive)
-            self._observe(k, t)
-            bcast_seq = self.latest_bcast.seq if self.latest_bcast is not None else -1
-            self._publish(k, t, alive, bcast_seq)
-            tick += self.dt
-            delay = tick - time.monotonic()
-            if delay > 0:
-                self.stop.event.wait(delay)
-            else:
-                self.deadline_misses += 1
-            self._drain()
-            left, right = self._apply(t, self.live.robots(), {})
-            self._record(k, t, time.perf_counter() - w0, alive)
-            self.world.step(left, right, self.dt)
-            if k % 5 == 0:
-                self._status(k, t)
-
     # -- the record ------------------------------------------------------------------------------------
-    def arrays(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-        """(trajectory arrays as ``skyherd run`` writes them, transport arrays). Robots absent at a step
-        are NaN in the per-robot arrays (slots are robot ids)."""
-        recs = self.records
-        slots = max(int(r.ids.max()) for r in recs) + 1 if recs else 0
-        T = len(recs)
-
-        def per_robot(name: str, width: int, fill: float) -> np.ndarray:
-            out = np.full((T, slots, width), fill)
-            for k, r in enumerate(recs):
-                out[k, r.ids] = getattr(r, name)
-            return out
-
-        arrays = {
-            "t": np.array([r.t for r in recs]),
-            "q": per_robot("q", 2, np.nan),
-            "pose": per_robot("pose", 3, np.nan),
-            "a": np.array([r.a for r in recs]),
-            "a_des": np.array([r.a_des for r in recs]),
-            "a_est": np.array([r.a_est for r in recs]),
-            "a_dot_cmd": np.array([r.a_dot for r in recs]),
-            "u_tilde": per_robot("u_tilde", 2, np.nan),
-            "u_hat": per_robot("u_hat", 2, np.nan),
-            "aerial": np.array([r.aerial for r in recs]),
-            "wheels": per_robot("wheels", 2, np.nan),
-            "n_seen": np.array([r.n_seen for r in recs]),
-        }
-        flags = np.full((T, slots), -1, dtype=np.int64)
-        for k, r in enumerate(recs):
-            flags[k, r.ids] = r.flags
-        transport = {key: np.array([r.extra[key] for r in recs]) for key in recs[0].extra} if recs else {}
-        transport["flags"] = flags
-        transport["present"] = np.array([len(r.ids) for r in recs])
-        eps2 = 2 * self.robot.epsilon
-        nn_min, coll = np.empty(T), np.empty(T, dtype=np.int64)
-        for k, r in enumerate(recs):
-            nn = metrics.nearest_neighbour_distances(r.q)
-            nn_min[k], coll[k] = nn.min(), np.count_nonzero(nn < eps2)
-        transport["min_separation"], transport["collisions"] = nn_min, coll
-        return arrays, transport
+    def transport_arrays(self) -> dict[str, np.ndarray]:
+        """Per-step transport figures; ``flags`` per robot slot (-1: absent), ``present`` robots per step."""
+        out = {key: np.array(values) for key, values in self.transport.items()}
+        slots = max((max(ids) for ids, _ in self.flags if ids), default=-1) + 1
+        flags = np.full((len(self.flags), slots), -1, dtype=np.int64)
+        for k, (ids, f) in enumerate(self.flags):
+            flags[k, ids] = f
+        out["flags"] = flags
+        out["present"] = np.array([len(ids) for ids, _ in self.flags])
+        series = self.recorder.series()
+        out["min_separation"], out["collisions"] = series["min_separation"], series["collisions"]
+        return out
 
     def latencies(self) -> np.ndarray:
         """Seconds from the aerial robot's publish of broadcast s to a robot's wheel command computed on
@@ -524,25 +380,29 @@ class WorldNode:
         return np.array(lat, dtype=float)
 
     def write_record(self) -> None:
-        if self.opt.record is None or not self.records:
+        """``record`` (.npz): the run's arrays as trajectory.npz holds them (``traj_*``), the transport's
+        (``net_*``) and the latencies; ``.record.npz`` (and ``.record.json``) the record's series; ``.json`` the counters."""
+        if self.opt.record is None or not self.recorder.steps:
             return
-        arrays, transport = self.arrays()
         path = Path(self.opt.record)
         np.savez_compressed(
             path,
-            **{f"traj_{k}": v for k, v in arrays.items()},
-            **{f"net_{k}": v for k, v in transport.items()},
+            **{f"traj_{k}": v for k, v in self.recorder.arrays().items()},
+            **{f"net_{k}": v for k, v in self.transport_arrays().items()},
             latency=self.latencies(),
         )
+        self.recorder.stats().save(path.with_name(path.stem + ".record.npz"))
         t0 = min((e["wall"] for e in self.events), default=0.0)
+        contacts = self.world.contact_stats()
         info = {
             "broadcasts_received": self.bcast_count,
             "broadcast_bytes_received": self.counters.payload_bytes.get("broadcast", 0),
             "deadline_misses": self.deadline_misses,
-            "steps": len(self.records),
+            "steps": self.recorder.steps,
             "dt": self.dt,
-            "clock": self.opt.clock.kind,
+            "clock": self.clock.kind,
             "sensing_radius": self.radius,
+            "contacts": None if contacts is None else list(contacts),
             "liveliness": [{**e, "wall": e["wall"] - t0} for e in self.events[-200:]],
             **self.counters.as_dict(),
         }
@@ -551,7 +411,7 @@ class WorldNode:
     def close(self) -> None:
         try:
             self.ctl_pub.put(b"stop")
-        except Exception:
+        except Exception:  # noqa: BLE001  (best effort: the session may already be gone)
             pass
         try:
             self.write_record()
@@ -560,7 +420,7 @@ class WorldNode:
                 self.opt.stats,
                 {
                     "role": "world",
-                    "steps": len(self.records),
+                    "steps": self.recorder.steps,
                     "deadline_misses": self.deadline_misses,
                     **self.counters.as_dict(),
                 },
@@ -582,18 +442,20 @@ class WorldNode:
 def _control(data: bytes) -> Any:
     """``stop``; ``{"go": t}`` (leave a hold); or ``{"return": "robot/3", "at": 12.0}``: that process
     will be live again from t = 12."""
+    from skyherd.errors import MessageError
+
     text = bytes(data).decode("ascii")
     if text == "stop":
         return text
     msg = json.loads(text)
-    if isinstance(msg, dict) and isinstance(msg.get("go"), (int, float)):
+    if isinstance(msg, dict) and isinstance(msg.get("go"), int | float):
         return msg
     if (
         not isinstance(msg, dict)
         or not isinstance(msg.get("return"), str)
-        or not isinstance(msg.get("at"), (int, float))
+        or not isinstance(msg.get("at"), int | float)
     ):
-        raise ValueError(f"unknown control {text[:40]!r}")
+        raise MessageError(f"unknown control {text[:40]!r}")
     return msg
 
 

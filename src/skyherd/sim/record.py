@@ -153,6 +153,10 @@ class Recorder:
             "collisions": np.asarray(self._hit, dtype=np.int64),
         }
 
+    def stats(self) -> RecordStats:
+        """What ``summarize`` needs of every step, in a form that can be saved and read back."""
+        return RecordStats(self.series(), self.acted, self.triads, self.residual, self.residual_rel)
+
     def arrays(self) -> dict[str, Array]:
         """The recorded steps as trajectory.npz's arrays (per-robot slots by id when membership changed)."""
         recs = self.kept
@@ -170,6 +174,34 @@ class Recorder:
             else:
                 out[key] = np.asarray([getattr(r, key) for r in recs])
         return out
+
+
+@dataclass(frozen=True)
+class RecordStats:
+    """The per-step series of a run and the avoidance counters over it (``Recorder.stats``)."""
+
+    series: dict[str, Array]
+    acted: int
+    triads: int | None
+    residual: float
+    residual_rel: float
+
+    @property
+    def steps(self) -> int:
+        return int(self.series["t"].shape[0])
+
+    def save(self, path: Path) -> None:
+        """``path`` (.npz: the series) and the counters beside it as JSON (``path`` with suffix .json)."""
+        np.savez_compressed(path, **self.series)
+        counters = {"acted": self.acted, "triads": self.triads, "residual": self.residual}
+        path.with_suffix(".json").write_text(json.dumps({**counters, "residual_rel": self.residual_rel}))
+
+    @classmethod
+    def load(cls, path: Path) -> RecordStats:
+        with np.load(path) as z:
+            series = {k: z[k] for k in z.files}
+        c = json.loads(path.with_suffix(".json").read_text())
+        return cls(series, int(c["acted"]), c["triads"], float(c["residual"]), float(c["residual_rel"]))
 
 
 @dataclass(frozen=True)
@@ -267,16 +299,16 @@ def mse_windows(scenario: Scenario, segments: list[tuple[float, float]]) -> list
 
 def summarize(
     scenario: Scenario,
-    recorder: Recorder,
+    record: RecordStats,
     windows: list[tuple[float, float]],
     facts: RunFacts,
     runtime: dict[str, Any] | None = None,
     faults: list[dict[str, Any]] | None = None,
 ) -> Summary:
-    """The summary of a run of ``scenario`` from its recorder (every step) and what the front end knows."""
+    """The summary of a run of ``scenario`` from its record (every step) and what the front end knows."""
     robot = scenario.robot
-    s = recorder.series()
-    t, n = s["t"], recorder.steps
+    s = record.series
+    t, n = s["t"], record.steps
     sq = metrics.squared_errors(s["a"], s["a_des"]) if n else np.empty((0, 3))
     av = scenario.avoidance
     rule = scenario.avoidance_config(robot) if av.enabled else None
@@ -313,11 +345,11 @@ def summarize(
             "sensing_radius": facts.sensing_radius if rule is not None else None,
             # fraction of robot-steps with u_hat != 0, and triads acting per step (None where the team's
             # rule was not evaluated as a whole: every robot decided alone)
-            "acted_fraction": recorder.acted / (n * scenario.robots) if n else 0.0,
-            "triads_per_step": None if recorder.triads is None else recorder.triads / max(n, 1),
+            "acted_fraction": record.acted / (n * scenario.robots) if n else 0.0,
+            "triads_per_step": None if record.triads is None else record.triads / max(n, 1),
             # |(mu_dot, Sigma_dot)| of u_hat alone: zero in exact arithmetic (null space of d phi)
-            "null_residual_max": recorder.residual,
-            "null_residual_rel_max": recorder.residual_rel,
+            "null_residual_max": record.residual,
+            "null_residual_rel_max": record.residual_rel,
             "neighbour_rebuilds": facts.neighbour_rebuilds,
         },
         shape_raised_steps=facts.shape_raised_steps,

@@ -172,5 +172,5 @@ class Simulation:
             neighbour_rebuilds=self.sensor.rebuilds,
             sensing_radius=self.avoidance.radius if self.avoidance is not None else None,
         )
-        summary = summarize(sc, self.recorder, windows, facts)
+        summary = summarize(sc, self.recorder.stats(), windows, facts)
         return RunResult(sc, self.robot, self.recorder.arrays(), summary, windows)

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import struct
 
-from skyherd.transport.broadcast import MessageError
+from skyherd.errors import MessageError
 
 CDR_LE = b"\x00\x01\x00\x00"
 TWIST_TYPE = "geometry_msgs::msg::dds_::Twist_"

@@ -80,9 +80,9 @@ import struct
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from skyherd.transport.broadcast import MessageError
+from skyherd.errors import MessageError
 
 Array = NDArray[np.float64]
 
@@ -92,6 +92,9 @@ STOPPED = 1
 EXTRAPOLATED = 2
 LEAVING = 4
 ON_BROADCAST = 8
+NO_CONTROLLER = 256
+"""Recorded by the world only (never on the wire): the robot had no live controller, its motors were
+stopped."""
 
 BLACKOUT = 1
 
@@ -108,7 +111,7 @@ def _header(data: bytes, magic: bytes, name: str, minimum: int) -> None:
         raise MessageError(f"unsupported {name} version {version} (this build reads {VERSION})")
 
 
-def _finite(name: str, *values: object) -> None:
+def _finite(name: str, *values: ArrayLike) -> None:
     for v in values:
         if not np.all(np.isfinite(v)):
             raise MessageError(f"{name} message carries non-finite values")

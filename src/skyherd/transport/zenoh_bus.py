@@ -64,7 +64,7 @@ class ZenohConfig:
         if self.config_file is not None:
             try:
                 return zenoh.Config.from_file(str(self.config_file))
-            except Exception as err:  # zenoh raises its own error type
+            except Exception as err:  # noqa: BLE001 - zenoh raises its own error type; re-raised as ours
                 raise TransportError(f"{self.config_file}: not a valid Zenoh configuration: {err}") from None
         cfg = zenoh.Config()
         settings = {
@@ -82,7 +82,7 @@ class ZenohConfig:
         try:
             for key, value in settings.items():
                 cfg.insert_json5(key, json.dumps(value))
-        except Exception as err:
+        except Exception as err:  # noqa: BLE001 - zenoh's error type, re-raised as a TransportError
             raise TransportError(f"bad Zenoh setting: {err}") from None
         return cfg
 
@@ -194,7 +194,7 @@ class Inbox(Generic[T]):
         try:
             payload = sample.payload.to_bytes()
             msg = self._decode(payload)
-        except Exception as err:  # malformed or foreign: count and drop
+        except Exception as err:  # noqa: BLE001 - malformed or foreign: count and drop
             self._counters.count(self._counters.rejected, self.kind)
             if len(self._counters.errors) < 50:
                 self._counters.errors.append(f"{self.kind}: {err}")
@@ -206,7 +206,7 @@ class Inbox(Generic[T]):
         try:
             if self._on is not None:
                 self._on(key, msg)
-        except Exception as err:  # a handler must never take the process down
+        except Exception as err:  # noqa: BLE001 - a handler must never take the process down
             self._counters.errors.append(f"{self.kind} handler: {err!r}")
         if self._keep:
             self.queue.put((key, msg))
@@ -222,7 +222,7 @@ class Inbox(Generic[T]):
     def undeclare(self) -> None:
         try:
             self._sub.undeclare()
-        except Exception:
+        except Exception:  # noqa: BLE001 - best-effort cleanup; the session may already be closed
             pass
 
 
@@ -250,7 +250,7 @@ class Liveliness:
         if self._on is not None:
             try:
                 self._on(name, up)
-            except Exception:
+            except Exception:  # noqa: BLE001 - a handler must never take Zenoh's thread down
                 pass
 
     def snapshot(self) -> set[str]:
@@ -278,7 +278,7 @@ class Liveliness:
     def undeclare(self) -> None:
         try:
             self._sub.undeclare()
-        except Exception:
+        except Exception:  # noqa: BLE001 - best-effort cleanup; the session may already be closed
             pass
 
 
@@ -289,7 +289,7 @@ def open_session(config: ZenohConfig) -> Any:
         return zenoh.open(config.build())
     except TransportError:
         raise
-    except Exception as err:
+    except Exception as err:  # noqa: BLE001 - zenoh's error type, re-raised as a TransportError
         raise TransportError(
             f"could not open a Zenoh session ({', '.join(config.listen) or 'no listener'}): {err}"
         ) from None
@@ -302,5 +302,5 @@ def close_quietly(*things: Any) -> None:
             continue
         try:
             (thing.undeclare if hasattr(thing, "undeclare") else thing.close)()
-        except Exception:
+        except Exception:  # noqa: BLE001 - best-effort cleanup on the way out
             pass

@@ -54,21 +54,22 @@ def _view_indices(result: RunLike) -> list[int]:
 
 
 def plot_camera_view(result: RunLike, path: Path, replay: CameraReplay) -> Path:
-    """The camera's frames at the first fix, when the whole team is first in view, and at the end, re-rendered from the recorded state: centre markers green,
-    nose markers red, detections ringed, the estimate's ellipse (yellow) and the truth's (cyan, dotted)."""
+    """The camera's frames at the first fix, when the whole team is first in view, and at the end,
+    re-rendered from the recorded state: centre markers green, nose markers red, detections ringed, the
+    estimate's ellipse (yellow) and the truth's (cyan, dotted)."""
     cam = replay.estimator
     cam.keep_frames = True
     arr = result.arrays
     idx = _view_indices(result)
     fig, axes = plt.subplots(1, len(idx), figsize=(5.6 * len(idx), 4.9), squeeze=False)
     h_m = replay.marker_height
-    for ax, i in zip(axes[0], idx):
+    for ax, i in zip(axes[0], idx, strict=True):
         t = float(arr["t"][i])
         heading = np.column_stack([np.cos(arr["pose"][i, :, 2]), np.sin(arr["pose"][i, :, 2])])
         obs = Observation(t, arr["q"][i], arr["aerial"][i], heading=heading, aerial_yaw=replay.yaw(t))
         _, rep = cam.measure(obs)
         frame = rep.frame
-        rgb = np.zeros(frame.shape[1:] + (3,), dtype=np.uint8)
+        rgb = np.zeros((*frame.shape[1:], 3), dtype=np.uint8)
         rgb[..., 1] = frame[0]
         rgb[..., 0] = frame[1]
         rgb[..., 2] = np.minimum(frame[0], frame[1])
@@ -81,8 +82,8 @@ def plot_camera_view(result: RunLike, path: Path, replay: CameraReplay) -> Path:
         if cut.any():
             ax.scatter(*rep.centres.uv[cut].T, s=90, marker="x", color="m", label="cut by the border")
         for a, style, label in (
-            (arr["a_est"][i], dict(color="yellow", lw=1.5), "estimate (broadcast)"),
-            (arr["a"][i], dict(color="cyan", lw=1.0, ls=":"), "truth"),
+            (arr["a_est"][i], {"color": "yellow", "lw": 1.5}, "estimate (broadcast)"),
+            (arr["a"][i], {"color": "cyan", "lw": 1.0, "ls": ":"}, "truth"),
         ):
             pts = np.column_stack([ellipse_points(a), np.full(90, h_m)])
             uv, front = project(replay.camera, rep.pose_true, pts)

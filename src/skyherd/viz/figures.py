@@ -13,6 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.animation import FuncAnimation, PillowWriter
+from matplotlib.axes import Axes
 from matplotlib.collections import PatchCollection
 from matplotlib.patches import Circle, Ellipse
 from numpy.typing import NDArray
@@ -41,20 +42,20 @@ def ellipse_patch(a: np.ndarray, **kw: object) -> Ellipse:
     return Ellipse((a[0], a[1]), w, h, angle=np.degrees(a[2]), fill=False, **kw)
 
 
-def _draw_team(ax: plt.Axes, q: np.ndarray, pose: np.ndarray, eps: float, color: str, alpha: float) -> None:
+def _draw_team(ax: Axes, q: np.ndarray, pose: np.ndarray, eps: float, color: str, alpha: float) -> None:
     discs = PatchCollection([Circle(p, eps) for p in q], facecolor=color, edgecolor="k", lw=0.3, alpha=alpha)
     ax.add_collection(discs)
     ax.plot(*np.stack([pose[:, :2], q], axis=1).transpose(2, 1, 0), color="k", lw=0.5, alpha=alpha)
 
 
-def snapshot_indices(t: np.ndarray, windows: list[tuple[float, float]], count: int) -> np.ndarray:
+def snapshot_indices(t: np.ndarray, windows: Sequence[tuple[float, float]], count: int) -> np.ndarray:
     """Instants to draw: evenly spaced for one continuous trajectory; for way-points, the start, a moment
     into each way-point's transient, and the end of each."""
     if len(windows) <= 1:
         return np.linspace(0, len(t) - 1, count).astype(int)
     seg_starts = [0.0] + [w[1] for w in windows[:-1]]
     times = [0.0]
-    for t0, (_, t1) in zip(seg_starts, windows):
+    for t0, (_, t1) in zip(seg_starts, windows, strict=True):
         times += [t0 + 0.1 * (t1 - t0), t1]
     return np.unique(np.searchsorted(t, times).clip(0, len(t) - 1))
 
@@ -70,13 +71,13 @@ def plot_team(result: RunLike, path: Path, snapshots: int = 6) -> Path:
     ax.plot(arr["a_des"][:, 0], arr["a_des"][:, 1], "--", color="0.5", lw=1, label=r"$\mu^{des}$")
     ax.plot(arr["a"][:, 0], arr["a"][:, 1], color="C0", lw=1, label=r"team mean $\mu$")
     ax.plot(arr["aerial"][:, 0], arr["aerial"][:, 1], color="C3", lw=1, label="aerial robot (x, y)")
-    for c, i in zip(colors, idx):
+    for c, i in zip(colors, idx, strict=True):
         _draw_team(ax, arr["q"][i], arr["pose"][i], eps, c, 0.8)
         ax.add_patch(ellipse_patch(arr["a"][i], color=c, lw=1.5))
         ax.add_patch(ellipse_patch(arr["a_des"][i], color=c, lw=1, ls=":"))
         ax.annotate(
             f"t={t[i]:.0f} s",
-            arr["a"][i, :2],
+            (arr["a"][i, 0], arr["a"][i, 1]),
             xytext=(0, -2.6 * ELLIPSE_SIGMAS),
             textcoords="offset fontsize",
             ha="center",
@@ -109,7 +110,7 @@ def plot_errors(result: RunLike, path: Path) -> Path:
         r"$s_2$ error$^2$": err[:, 4] ** 2,
     }
     fig, axes = plt.subplots(4, 1, figsize=(8, 8), sharex=True)
-    for ax, (label, y) in zip(axes, sq.items()):
+    for ax, (label, y) in zip(axes, sq.items(), strict=True):
         ax.semilogy(arr["t"], np.maximum(y, 1e-16), lw=1)
         for t0, t1 in result.windows:
             ax.axvspan(t0, t1, color="C2", alpha=0.1)
@@ -164,7 +165,7 @@ def animate(result: RunLike, path: Path, frames: int = 80, fps: int = 10) -> Pat
         ax.set_aspect("equal")
         ax.set_title(f"t = {arr['t'][i]:.1f} s   (blue: team, orange dotted: desired, x: aerial robot)")
 
-    anim = FuncAnimation(fig, lambda j: draw(idx[j]), frames=len(idx))
+    anim = FuncAnimation(fig, lambda j: draw(int(idx[j])), frames=len(idx))
     anim.save(path, writer=PillowWriter(fps=fps), dpi=70)
     plt.close(fig)
     return path

@@ -1,4 +1,5 @@
-"""What every world backend shares: each robot's reference point and heading, stored component by component."""
+"""What every world backend shares: each robot's reference point and heading, stored component by
+component."""
 
 from __future__ import annotations
 
@@ -19,7 +20,8 @@ class PlanarState:
 
     @property
     def n(self) -> int:
-        return self._q.shape[1]
+        n: int = self._q.shape[1]
+        return n
 
     @property
     def q(self) -> Array:

@@ -5,11 +5,12 @@ aerial robot's frame moved to the world's), the ellipse filter, and the altitude
 from __future__ import annotations
 
 from skyherd.aerial.perception.altitude import AltitudeConfig, AltitudePolicy, fit_altitude
-from skyherd.aerial.perception.camera import CameraConfig, CameraError, back_project, camera_pose, project
+from skyherd.aerial.perception.camera import CameraConfig, back_project, camera_pose, project
 from skyherd.aerial.perception.estimators import CameraEstimator, TrackerEstimator
 from skyherd.aerial.perception.filter import EllipseFilter, FilterConfig
 from skyherd.aerial.perception.markers import MarkerConfig, SensorConfig
 from skyherd.aerial.perception.tracker import TrackerConfig
+from skyherd.errors import CameraError
 
 __all__ = [
     "AltitudeConfig",

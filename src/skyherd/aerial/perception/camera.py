@@ -23,7 +23,7 @@ from skyherd.errors import CameraError
 Array = NDArray[np.float64]
 
 
-BASE = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
+BASE: Array = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
 """Columns: image x, image y and the optical axis of a camera looking straight down, in {A}."""
 
 
@@ -39,7 +39,8 @@ def rot_rpy(roll: float, pitch: float, yaw: float = 0.0) -> Array:
     cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
     rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
     ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
-    return rot_z(yaw) @ ry @ rx
+    r: Array = rot_z(yaw) @ ry @ rx
+    return r
 
 
 @dataclass(frozen=True)
@@ -75,7 +76,8 @@ class CameraConfig:
         for name, value, size in (("cx", self.cx, self.width), ("cy", self.cy, self.height)):
             if value is not None and not (np.isfinite(value) and -0.5 <= value <= size - 0.5):
                 raise CameraError(
-                    f"camera {name} = {value!r} puts the principal point outside the image (0 .. {size - 1} px)"
+                    f"camera {name} = {value!r} puts the principal point outside the image "
+                    f"(0 .. {size - 1} px)"
                 )
         roll, pitch, _ = self.mount_rpy
         if not all(np.isfinite(self.mount_rpy)) or not all(np.isfinite(self.mount_offset)):
@@ -99,7 +101,10 @@ class CameraConfig:
         return rot_rpy(*self.mount_rpy) @ BASE
 
     def half_view(self) -> tuple[float, float]:
-        """tan of the half field of view along image x and image y (the smaller side of the principal point)."""
+        """tan of the half field of view along image x and image y.
+
+        Each is taken on the smaller side of the principal point.
+        """
         cx, cy = self.principal
         return (
             min(cx + 0.5, self.width - 0.5 - cx) / self.fx,

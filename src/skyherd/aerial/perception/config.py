@@ -3,7 +3,8 @@ altitude policy, validated field by field (errors name the field, e.g. ``percept
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from collections.abc import Callable
+from typing import Annotated, Literal, TypeVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -19,12 +20,14 @@ from skyherd.errors import SkyherdError
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
 
+T = TypeVar("T")
+
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-def _checked(build):  # type: ignore[no-untyped-def]
+def _checked(build: Callable[[], T]) -> T:
     """Run a dataclass's own checks inside pydantic, so they are reported as this section's errors."""
     try:
         return build()
@@ -79,7 +82,11 @@ class CameraSection(_Strict):
             cx=self.cx,
             cy=self.cy,
             mount_offset=self.mount_offset,
-            mount_rpy=tuple(float(np.radians(v)) for v in self.mount_rpy_deg),
+            mount_rpy=(
+                float(np.radians(self.mount_rpy_deg[0])),
+                float(np.radians(self.mount_rpy_deg[1])),
+                float(np.radians(self.mount_rpy_deg[2])),
+            ),
         )
 
 

@@ -3,8 +3,8 @@ the abstract state that removed large fluctuations of theta").
 
 Filtering theta itself fails where the paper says it does: when s1 and s2 cross, the estimate's labels swap
 (theta jumps by pi/2 and s1, s2 trade places), and a low-pass on theta turns that jump into a slow, wrong
-rotation. This filter never sees theta: it runs on m = (mu_x, mu_y, Sigma_xx, Sigma_xy, Sigma_yy), in which the
-ellipse moves continuously through a circle, and reads theta back out as the description nearest the
+rotation. This filter never sees theta: it runs on m = (mu_x, mu_y, Sigma_xx, Sigma_xy, Sigma_yy), in which
+the ellipse moves continuously through a circle, and reads theta back out as the description nearest the
 previous output (MATH.md section 1). So there are no pi/2 flips, and near s1 = s2 the ill-conditioned
 eigenvector is computed from an averaged Sigma rather than averaged after the fact.
 

@@ -18,13 +18,13 @@ and flagged, so that a half-seen marker never biases a centroid.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from skyherd.aerial.perception.camera import CameraConfig, CameraError, CameraPose, project
-from skyherd.errors import SkyherdError
+from skyherd.aerial.perception.camera import CameraConfig, CameraPose, project
+from skyherd.errors import CameraError, SkyherdError
 
 Array = NDArray[np.float64]
 
@@ -76,8 +76,8 @@ class SensorConfig:
     def __post_init__(self) -> None:
         if not (0 <= self.background and self.contrast > 0 and self.background + self.contrast <= 255):
             raise CameraError(
-                f"sensor levels must satisfy 0 <= background and background + contrast <= 255 with contrast > 0 "
-                f"(got background {self.background!r}, contrast {self.contrast!r})"
+                "sensor levels must satisfy 0 <= background and background + contrast <= 255 with "
+                f"contrast > 0 (got background {self.background!r}, contrast {self.contrast!r})"
             )
         if not self.noise >= 0:
             raise CameraError(f"sensor.noise must be at least 0, got {self.noise!r}")
@@ -147,7 +147,7 @@ class MarkerRenderer:
         centre, nose = marker_centres(axle, heading, self.markers)
         frame = self._frame
         self.stacked[...] = 0
-        level = int(round(self.sensor.contrast))
+        level = round(self.sensor.contrast)
         h, w = self.camera.height, self.camera.width
         oy, ox = self.rng.integers(0, _PAD + 1, size=(2, 2))
         for plane, (pos, radius) in enumerate(
@@ -203,7 +203,8 @@ def _components(
     for r0, r1 in planes:
         border |= (y == r0) | (y == r1 - 1)
     area = np.bincount(lab, minlength=n)[1:]
-    mass = np.bincount(lab, wgt, minlength=n)[1:]
+    # weighted, bincount returns float64; numpy's stub says intp whatever the weights
+    mass = cast(Array, np.bincount(lab, wgt, minlength=n)[1:])
     sx = np.bincount(lab, wgt * x, minlength=n)[1:]
     sy = np.bincount(lab, wgt * y, minlength=n)[1:]
     cut = np.bincount(lab, border, minlength=n)[1:] > 0

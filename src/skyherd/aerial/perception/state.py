@@ -1,11 +1,11 @@
 """From detected markers to the abstract state: in the aerial robot's frame first, then in the world's
 (Section III-C.1, Fig. 1(b)).
 
-Markers are back-projected onto their plane in {A}; each robot's heading is the direction from its centre disc
-to its nose disc, and its reference point is P_i = centre + L h_i (Eq. 3's offset). The abstract state of those
-points (Eqs. 5-8, the covariance form of MATH.md section 1) is computed in {A} and moved to {W} with the
-aerial robot's estimated pose: mu_W = R(psi) mu_A + p_A, theta_W = theta_A + psi, s unchanged, which is exact
-because phi commutes with rigid motions.
+Markers are back-projected onto their plane in {A}; each robot's heading is the direction from its centre
+disc to its nose disc, and its reference point is P_i = centre + L h_i (Eq. 3's offset). The abstract state
+of those points (Eqs. 5-8, the covariance form of MATH.md section 1) is computed in {A} and moved to {W}
+with the aerial robot's estimated pose: mu_W = R(psi) mu_A + p_A, theta_W = theta_A + psi, s unchanged,
+which is exact because phi commutes with rigid motions.
 
 What a camera gets wrong is handled here and counted:
 
@@ -50,7 +50,8 @@ class MarkerPoints:
 
     @property
     def n_seen(self) -> int:
-        return int(round(self.weights.sum()))
+        total: float = self.weights.sum()
+        return round(total)
 
 
 def robots_per_blob(
@@ -61,7 +62,8 @@ def robots_per_blob(
     the threshold (``AA_GROWTH``)."""
     depth = max(pose.c[2] - markers.height, 1e-6)
     one = np.pi * (radius * np.sqrt(camera.fx * camera.fy) / depth + AA_GROWTH) ** 2
-    return np.maximum(1, np.floor(blobs.area / max(one, 1e-9) + 0.3).astype(np.int64))
+    count: NDArray[np.int64] = np.maximum(1, np.floor(blobs.area / max(one, 1e-9) + 0.3).astype(np.int64))
+    return count
 
 
 def _nearest(a: Array, b: Array, reach: float) -> tuple[Array, NDArray[np.int64]]:
@@ -125,6 +127,7 @@ def weighted_statistics(points: ArrayLike, weights: ArrayLike | None = None) -> 
 def to_world(a_local: ArrayLike, position_xy: ArrayLike, yaw: float) -> Array:
     """An abstract state in {A} expressed in {W}: rotate mu by psi and add p_A; theta + psi; s unchanged."""
     a = np.array(a_local, dtype=float)
+    position_xy = np.asarray(position_xy)
     c, s = np.cos(yaw), np.sin(yaw)
     mx, my = a[0], a[1]
     a[0] = c * mx - s * my + position_xy[0]

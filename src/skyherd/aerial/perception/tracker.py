@@ -1,11 +1,12 @@
 """The overhead tracker: the paper's ground-truth system (Section IV-B.3), LED markers seen by eight
 overhead cameras, "a position error of approximately 1 cm and an orientation error of 1 degree".
 
-Modelled as independent seeded Gaussian errors on every robot's axle position (per axis) and heading, sampled
-at the tracker's own rate and held in between, with optional drop-outs: each robot is missing from a
-sample with probability ``dropout``. A tracker knows which robot is which, so a robot missing from a
-sample is carried at its last reported pose for up to ``hold`` seconds, then left out. The reference point is rebuilt from the reported pose with the known
-offset, P_i = p_i + L (cos h_i, sin h_i), so the heading error moves it by about L times that error.
+Modelled as independent seeded Gaussian errors on every robot's axle position (per axis) and heading,
+sampled at the tracker's own rate and held in between, with optional drop-outs: each robot is missing from
+a sample with probability ``dropout``. A tracker knows which robot is which, so a robot missing from a
+sample is carried at its last reported pose for up to ``hold`` seconds, then left out. The reference point
+is rebuilt from the reported pose with the known offset, P_i = p_i + L (cos h_i, sin h_i), so the heading
+error moves it by about L times that error.
 """
 
 from __future__ import annotations
@@ -68,17 +69,21 @@ class OverheadTracker:
         n = axle.shape[0]
         seen = self.rng.random(n) >= cfg.dropout if cfg.dropout > 0 else np.ones(n, dtype=bool)
         noise = self.rng.normal(size=(n, 3)) * (cfg.position_sigma, cfg.position_sigma, cfg.heading_sigma)
-        pose = np.column_stack([axle, np.arctan2(h[:, 1], h[:, 0])]) + noise
-        if self.last is None or self.last.shape[0] != n:
-            self.last, self.last_t = np.full((n, 3), np.nan), np.full(n, -np.inf)
-        self.last[seen], self.last_t[seen] = pose[seen], t
-        return pose[seen]
+        pose: Array = np.column_stack([axle, np.arctan2(h[:, 1], h[:, 0])]) + noise
+        last, last_t = self.last, self.last_t  # set together: both None or both (n, 3) and (n,)
+        if last is None or last_t is None or last.shape[0] != n:
+            last, last_t = np.full((n, 3), np.nan), np.full(n, -np.inf)
+            self.last, self.last_t = last, last_t
+        last[seen], last_t[seen] = pose[seen], t
+        reported: Array = pose[seen]
+        return reported
 
     def tracked(self, t: float) -> Array:
         """Poses (M, 3) of the robots seen at most ``hold`` seconds ago, at their last reported pose."""
-        if self.last is None:
+        if self.last is None or self.last_t is None:  # set together: no sample yet
             return np.empty((0, 3))
-        return self.last[t - self.last_t <= self.config.hold + 1e-9]
+        poses: Array = self.last[t - self.last_t <= self.config.hold + 1e-9]
+        return poses
 
 
 def reference_points(pose: ArrayLike, offset: float) -> Array:

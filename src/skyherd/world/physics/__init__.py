@@ -6,7 +6,8 @@ Importing this package does not import MuJoCo (building a world does), but it se
 headless rendering first when the user has not (``world.choose_gl``).
 """
 
-from skyherd.world.physics.scarab import ModelError, ScarabBody, team_mjcf
-from skyherd.world.physics.world import MujocoWorld, PhysicsError
+from skyherd.errors import ModelError, PhysicsError
+from skyherd.world.physics.scarab import ScarabBody, team_mjcf
+from skyherd.world.physics.world import MujocoWorld
 
 __all__ = ["ModelError", "MujocoWorld", "PhysicsError", "ScarabBody", "team_mjcf"]

@@ -15,6 +15,7 @@ is unset and there is no display, ``skyherd`` chooses EGL, then OSMesa, whicheve
 
 from __future__ import annotations
 
+import functools
 import os
 import subprocess
 import sys
@@ -36,7 +37,6 @@ _FLIP = np.diag([1.0, -1.0, -1.0])
 _PROBE = (
     "import skyherd.world.physics, mujoco\nctx = mujoco.GLContext(16, 16); ctx.make_current(); ctx.free()\n"
 )
-_probed: tuple[bool, str] | None = None
 
 
 def _gl_name() -> str:
@@ -50,29 +50,26 @@ def _needs_display() -> bool:
     )
 
 
+@functools.cache
 def offscreen_available() -> tuple[bool, str]:
     """Whether an offscreen OpenGL context can be made here, and if not, why (for skipping tests).
 
     Tried once, in a child process: a broken OpenGL stack can abort the process that tries it.
     """
-    global _probed
-    if _probed is None:
-        if _needs_display():
-            _probed = (
-                False,
-                f"MUJOCO_GL={_gl_name()!r} (GLFW) needs a display and there is none, and no EGL "
-                "or OSMesa library was found to use instead",
-            )
-        else:
-            run = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True, timeout=120)
-            last = (run.stderr.strip().splitlines() or ["(no message)"])[-1]
-            _probed = (
-                run.returncode == 0,
-                ""
-                if run.returncode == 0
-                else f"no offscreen OpenGL context (MUJOCO_GL={_gl_name()!r}): {last}",
-            )
-    return _probed
+    if _needs_display():
+        return (
+            False,
+            f"MUJOCO_GL={_gl_name()!r} (GLFW) needs a display and there is none, and no EGL "
+            "or OSMesa library was found to use instead",
+        )
+    run = subprocess.run(
+        [sys.executable, "-c", _PROBE], capture_output=True, text=True, timeout=120, check=False
+    )
+    last = (run.stderr.strip().splitlines() or ["(no message)"])[-1]
+    return (
+        run.returncode == 0,
+        "" if run.returncode == 0 else f"no offscreen OpenGL context (MUJOCO_GL={_gl_name()!r}): {last}",
+    )
 
 
 class MujocoMarkerRenderer:
@@ -131,7 +128,8 @@ class MujocoMarkerRenderer:
         d.cam_xpos[self._cam] = np.asarray(pose.c, dtype=float)
         d.cam_xmat[self._cam] = (np.asarray(pose.R, dtype=float) @ _FLIP).ravel()
         self._renderer.update_scene(d, camera=self._cam)
-        return self._renderer.render()
+        image: NDArray[np.uint8] = self._renderer.render()
+        return image
 
     def render(self, pose: Any, axle: Any = None, heading: Any = None) -> NDArray[np.uint8]:
         """The two planes (2, height, width) the marker detector reads; reused by the next call."""

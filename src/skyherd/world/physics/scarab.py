@@ -40,7 +40,8 @@ Finite = Annotated[float, Field(allow_inf_nan=False)]
 # collision bits: floor = 1, robot parts that can touch other robots = 4 (see ``team_mjcf``)
 _FLOOR_TYPE, _ROBOT_TYPE = 1, 4
 MARKERS = (0.04, 0.025, 0.09)
-"""The top markers the aerial camera looks for (visual only): centre and nose disc radii, nose distance (m)."""
+"""The top markers the aerial camera looks for (visual only): centre and nose disc radii, nose distance
+(m)."""
 MARKER_HALF = 0.0005
 AERIAL_GROUP = 4
 """Geom group of the aerial robot's own body, hidden from its camera (groups 3 and up are not drawn)."""
@@ -97,7 +98,10 @@ class ScarabBody:
         return m / self.mass
 
     def tipping_acceleration(self) -> float:
-        """The braking (or reverse) acceleration that would lift the caster off the floor: g |x_com| / z_com."""
+        """The braking (or reverse) acceleration that would lift the caster off the floor.
+
+        g |x_com| / z_com.
+        """
         return GRAVITY * abs(self.com_x) / self.com_height()
 
     def max_acceleration(self) -> float:
@@ -232,9 +236,9 @@ def team_mjcf(
     The aerial robot is a mocap body (moved kinematically, Eq. 4) carrying a pinhole camera ``down``
     (``image_size`` pixels, focal length ``focal_px`` pixels) that looks straight down, image x along
     world x and image rows along -y. Each robot carries two visual-only discs on its top, a red one
-    over the axle and a green one ahead of it (what the camera detects). Collision filtering: the floor touches every robot geom; the
-    chassis and wheels of different robots touch each other (those contacts are the collisions); the
-    caster touches only the floor; a robot's own parts never touch each other.
+    over the axle and a green one ahead of it (what the camera detects). Collision filtering: the floor
+    touches every robot geom; the chassis and wheels of different robots touch each other (those contacts
+    are the collisions); the caster touches only the floor; a robot's own parts never touch each other.
     """
     body = body or ScarabBody()
     body.validate(robot)
@@ -245,7 +249,18 @@ def team_mjcf(
         raise ModelError("the start poses contain NaN or infinity")
     mu = 1e-3  # numerical floor for the caster: frictionless in practice
     ax, ay, az = aerial
-    robots = "".join(_robot_xml(i, *p, body, robot.wheel_base) for i, p in enumerate(pose))
+    robots = "".join(_robot_xml(i, x, y, yaw, body, robot.wheel_base) for i, (x, y, yaw) in enumerate(pose))
+    # attribute lists and the actuators, kept out of the template to hold its lines to 110 columns
+    ballast = 'type="box" contype="0" conaffinity="0" group="3" rgba="0.2 0.2 0.2 1"'
+    caster = f'type="sphere" contype="0" conaffinity="{_FLOOR_TYPE}" condim="1" priority="2"'
+    marker_c = f'size="{MARKERS[0]} {MARKER_HALF}" contype="0" conaffinity="0"'
+    marker_n = f'size="{MARKERS[1]} {MARKER_HALF}" contype="0" conaffinity="0"'
+    motor = f'kv="{_f(body.motor_gain)}" forcerange="{_f(-body.torque_max)} {_f(body.torque_max)}"'
+    actuators = "".join(
+        f'<velocity class="motor" name="motor_{s}{i}" joint="wheel_{s}{i}"/>'
+        for i in range(len(pose))
+        for s in "lr"
+    )
     return f"""<mujoco model="skyherd team of {len(pose)} SCARABs">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{_f(body.timestep)}" integrator="implicitfast" gravity="0 0 -{GRAVITY}"/>
@@ -255,18 +270,18 @@ def team_mjcf(
     <geom contype="{_ROBOT_TYPE}" conaffinity="{_FLOOR_TYPE | _ROBOT_TYPE}" condim="3"
           friction="{_f(body.floor_friction)} 0 0"/>
     <default class="chassis"><geom type="box" rgba="0.42 0.47 0.55 1"/></default>
-    <default class="ballast"><geom type="box" contype="0" conaffinity="0" group="3" rgba="0.2 0.2 0.2 1"/></default>
-    <default class="caster"><geom type="sphere" contype="0" conaffinity="{_FLOOR_TYPE}" condim="1" priority="2"
+    <default class="ballast"><geom {ballast}/></default>
+    <default class="caster"><geom {caster}
       friction="{mu} 0 0" rgba="0.6 0.6 0.6 1"/></default>
     <default class="wheel">
       <joint type="hinge" axis="0 1 0" armature="1e-5" damping="0"/>
       <geom type="ellipsoid" rgba="0.1 0.1 0.1 1"/>
     </default>
-    <default class="marker_c"><geom type="cylinder" size="{MARKERS[0]} {MARKER_HALF}" contype="0" conaffinity="0"
+    <default class="marker_c"><geom type="cylinder" {marker_c}
       mass="0" group="2" material="marker_c"/></default>
-    <default class="marker_n"><geom type="cylinder" size="{MARKERS[1]} {MARKER_HALF}" contype="0" conaffinity="0"
+    <default class="marker_n"><geom type="cylinder" {marker_n}
       mass="0" group="2" material="marker_n"/></default>
-    <default class="motor"><velocity kv="{_f(body.motor_gain)}" forcerange="{_f(-body.torque_max)} {_f(body.torque_max)}"/></default>
+    <default class="motor"><velocity {motor}/></default>
   </default>
   <asset>
     <material name="marker_c" rgba="1 0 0 1" emission="1" specular="0" shininess="0"/>
@@ -285,7 +300,7 @@ def team_mjcf(
     {robots}
   </worldbody>
   <actuator>
-    {"".join(f'<velocity class="motor" name="motor_{s}{i}" joint="wheel_{s}{i}"/>' for i in range(len(pose)) for s in "lr")}
+    {actuators}
   </actuator>
 </mujoco>
 """

@@ -20,6 +20,7 @@ from __future__ import annotations
 import ctypes.util
 import math
 import os
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -52,14 +53,14 @@ def choose_gl() -> str:
 choose_gl()
 
 
-def _mujoco():
+def _mujoco() -> Any:
     try:
         import mujoco
     except ImportError:  # pragma: no cover - depends on the installation
         raise SkyherdError(
             "the mujoco backend needs the 'mujoco' package: pip install 'skyherd[physics]'"
         ) from None
-    except Exception as err:  # pragma: no cover - MuJoCo loads the OpenGL backend MUJOCO_GL names on import
+    except Exception as err:  # noqa: BLE001  # pragma: no cover - MuJoCo loads the GL backend MUJOCO_GL names
         raise SkyherdError(
             f"MuJoCo cannot be imported with MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r} "
             f"({type(err).__name__}: {err}): unset MUJOCO_GL or install that OpenGL "
@@ -84,7 +85,8 @@ class MujocoWorld(PlanarState):
             raise ConfigurationError(f"poses must have shape (N, 3) (x, y, heading), got {pose.shape}")
         self.robot = robot
         self.body = body or ScarabBody()
-        self.xml = team_mjcf(pose, robot, self.body, aerial=tuple(float(v) for v in aerial))
+        ax, ay, az = (float(v) for v in np.asarray(aerial))
+        self.xml = team_mjcf(pose, robot, self.body, aerial=(ax, ay, az))
         self.model = mj.MjModel.from_xml_string(self.xml)
         self.data = mj.MjData(self.model)
         self._mj = mj
@@ -149,7 +151,7 @@ class MujocoWorld(PlanarState):
 
     def substeps(self, dt: float) -> int:
         k = dt / self.body.timestep
-        ks = int(round(k))
+        ks = round(k)
         if ks < 1 or abs(k - ks) > 1e-6 * max(k, 1.0):
             raise PhysicsError(
                 f"the control period dt = {dt} s is not a whole number of physics steps of "
@@ -179,7 +181,7 @@ class MujocoWorld(PlanarState):
                 hit = (a >= 0) & (b >= 0) & (a != b)
                 if hit.any():
                     lo, hi = np.minimum(a[hit], b[hit]), np.maximum(a[hit], b[hit])
-                    pairs.update(zip(lo.tolist(), hi.tolist()))
+                    pairs.update(zip(lo.tolist(), hi.tolist(), strict=True))
             self.substeps_run += 1
         self.contacts += len(pairs)
         self.contact_pairs |= pairs
@@ -203,8 +205,9 @@ class MujocoWorld(PlanarState):
     def tilt_cos(self) -> Array:
         """cos of each body's lean from vertical (1 upright)."""
         quat = self.data.qpos[self._quat]
-        w, x, y, z = quat.T
-        return 1.0 - 2.0 * (x * x + y * y)
+        _w, x, y, _z = quat.T
+        cos: Array = 1.0 - 2.0 * (x * x + y * y)
+        return cos
 
     def _check(self) -> None:
         d, mj = self.data, self._mj
