@@ -2,7 +2,8 @@
 """Set up skyherd in a local virtual environment and run it; needs only Python >= 3.11 with pip.
 
     python3 dev.py demo            the paper's 25-robot demo: figures and summary in runs/sinusoid/
-    python3 dev.py test [ARGS]     the whole test suite (ARGS go to pytest)
+    python3 dev.py test [ARGS]     the checks (ruff, mypy, import layers), then the whole test suite
+                                   (ARGS go to pytest)
     python3 dev.py skyherd ARGS    any skyherd command, e.g. `python3 dev.py skyherd reproduce table1`
 
 The environment lives in .venv/ and is (re)installed whenever pyproject.toml changes.
@@ -44,6 +45,30 @@ def ensure_environment() -> None:
     STAMP.write_text(_fingerprint())
 
 
+CHECKS = (
+    ("ruff check", ["-m", "ruff", "check", "src", "tests", "dev.py"]),
+    ("ruff format", ["-m", "ruff", "format", "--check", "--quiet", "src", "tests", "dev.py"]),
+    ("mypy", ["-m", "mypy"]),
+    ("import layers", ["-c", "from importlinter.cli import lint_imports_command; lint_imports_command()"]),
+)
+"""Lint, format, types (strict on abstraction/, ground/, transport/, model/) and the layering contract
+declared in pyproject.toml, in that order; each prints only what is wrong."""
+
+
+def run_checks() -> list[str]:
+    """Run every check; the names of those that failed."""
+    failed = []
+    for name, args in CHECKS:
+        print(f"check: {name}", flush=True)
+        quiet = name == "import layers"
+        res = subprocess.run([str(PYTHON), *args], cwd=ROOT, capture_output=quiet, text=True)
+        if res.returncode != 0:
+            if quiet:
+                print(res.stdout[-4000:], res.stderr[-2000:], sep="\n")
+            failed.append(name)
+    return failed
+
+
 def main(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help", "help"):
         print(__doc__)
@@ -56,6 +81,10 @@ def main(argv: list[str]) -> int:
     if what == "demo":
         cmd = [str(BIN / "skyherd"), "run", "sinusoid", "--out", str(ROOT / "runs" / "sinusoid"), *rest]
     elif what == "test":
+        failed = run_checks()
+        if failed:
+            print(f"checks failed: {', '.join(failed)}", file=sys.stderr)
+            return 1
         cmd = [str(PYTHON), "-m", "pytest", *rest]
     else:
         cmd = [str(BIN / "skyherd"), *rest]

@@ -10,24 +10,23 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
-from skyherd.abstraction.phi import jacobian
-from skyherd.aerial.admissible import PACKING_DENSITY, admissible_command, admissible_min
-from skyherd.transport.broadcast import Broadcast
-from skyherd.aerial.keyframes import Keyframes
-from skyherd.errors import ScenarioError
+from skyherd.abstraction.field import noncompressive_part
 from skyherd.abstraction.nullspace import (
     AvoidanceConfig,
     avoidance_from_pairs,
     danger_pairs,
-    in_danger,
     near_pairs,
-    noncompressive_part,
     null_space_residual,
-    robot_avoidance,
-    team_avoidance,
     triad_gain,
 )
-from skyherd.ground.controller import ground_command
+from skyherd.abstraction.phi import jacobian
+from skyherd.aerial.admissible import PACKING_DENSITY, admissible_command, admissible_min
+from skyherd.aerial.keyframes import Keyframes
+from skyherd.errors import ScenarioError
+from skyherd.ground.avoidance import in_danger, robot_avoidance
+from skyherd.ground.law import GroundConfig, robot_step
+from skyherd.sim.team import TeamView, team_avoidance
+from skyherd.transport.broadcast import Broadcast
 from skyherd.world.neighbours import NeighbourSensor
 
 seeds = st.integers(min_value=0, max_value=2**32 - 1)
@@ -169,7 +168,7 @@ def test_no_step_brings_a_pair_in_danger_closer(seed: int) -> None:
     th = rng.uniform(-np.pi, np.pi, q.shape[0])
     heading = np.column_stack([np.cos(th), np.sin(th)])
     res = avoidance_from_pairs(q, near_pairs(q, CFG), CFG)
-    cmd = ground_command(q, heading, msg, u_hat=res.u_hat, hold=res.danger)
+    cmd = robot_step(q, heading, msg, GroundConfig(avoidance=CFG), TeamView(res, CFG))
     u = cmd.u_tilde + cmd.u_hat
     pairs = danger_pairs(q, CFG)
     i, j = pairs[:, 0], pairs[:, 1]
@@ -189,7 +188,7 @@ def test_without_the_limit_the_same_commands_bring_pairs_closer() -> None:
         rng = np.random.default_rng(seed)
         msg = _broadcast(rng, q)
         heading = np.tile([1.0, 0.0], (q.shape[0], 1))
-        u = ground_command(q, heading, msg).u_tilde
+        u = robot_step(q, heading, msg).u_tilde
         pairs = danger_pairs(q, CFG)
         i, j = pairs[:, 0], pairs[:, 1]
         closing += int(np.count_nonzero(np.einsum("ij,ij->i", u[i] - u[j], q[i] - q[j]) < 0))

@@ -13,8 +13,8 @@ from click.testing import CliRunner
 
 from skyherd.abstraction.phi import jacobian
 from skyherd.cli import bench, cli, run, stress  # noqa: F401  (register commands)
-from skyherd.sim.scenario import load_scenario, parse_scenario
 from skyherd.errors import ShapeRaisedWarning
+from skyherd.sim.scenario import load_scenario, parse_scenario
 from skyherd.sim.simulator import Simulation
 from skyherd.sim.stress import aggregate, mse_ratio, stress_trial
 
@@ -163,7 +163,7 @@ def test_cli_bench_avoidance_small(tmp_path: Path) -> None:
 def test_the_simulator_applies_the_team_rule_at_the_pre_step_positions() -> None:
     """u_hat recorded by the simulator (Verlet-list sensing, block-wise driving) is the rule evaluated on
     the positions before the step, for every recorded step."""
-    from skyherd.abstraction.nullspace import team_avoidance
+    from skyherd.sim.team import team_avoidance
 
     sc = crowd(49, 24.0)
     res = Simulation(sc, record_every=5).run()
@@ -229,7 +229,7 @@ def test_an_interrupted_stress_run_resumes_from_its_checkpoint(tmp_path) -> None
 
 def test_a_scaled_sinusoid_starts_as_much_wider_than_its_command_as_the_paper_one() -> None:
     from skyherd.abstraction import abstract_state
-    from skyherd.sim.simulator import initial_poses
+    from skyherd.sim.compose import initial_poses
     from skyherd.sim.stress import trial_scenario
 
     def widening(n: int) -> tuple[float, float]:

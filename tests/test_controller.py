@@ -11,15 +11,17 @@ from hypothesis import strategies as st
 from skyherd.abstraction import abstract_state, to_covariance, velocity_field
 from skyherd.abstraction.ellipse import abstract_error
 from skyherd.abstraction.field import sigma_dot
-from skyherd.transport.broadcast import SIZE, Broadcast, MessageError
 from skyherd.aerial.controller import AbstractController, ControllerConfig, fastest_robot_speed
 from skyherd.errors import ShapeCommandError
+from skyherd.transport.broadcast import SIZE, Broadcast, MessageError
 
 seeds = st.integers(min_value=0, max_value=2**32 - 1)
 
 
 def test_eq20_without_limit_is_feedforward_plus_proportional() -> None:
-    ctl = AbstractController(ControllerConfig(k_mu=1.5, k_theta=0.7, k_s=2.0, form="abstract"))
+    ctl = AbstractController(
+        ControllerConfig(k_mu=1.5, k_theta=0.7, k_s=2.0, form="abstract", speed_limit=None)
+    )
     a = np.array([0.0, 0.0, 0.1, 2.0, 1.0])
     a_des = np.array([1.0, -1.0, 0.3, 1.5, 0.8])
     ff = np.array([0.1, 0.0, 0.05, 0.0, 0.01])
@@ -28,7 +30,7 @@ def test_eq20_without_limit_is_feedforward_plus_proportional() -> None:
 
 
 def test_targets_with_s1_below_s2_are_commanded_as_the_same_ellipse() -> None:
-    ctl = AbstractController(ControllerConfig(form="abstract"))
+    ctl = AbstractController(ControllerConfig(form="abstract", speed_limit=None))
     a = np.array([0.0, 0.0, 0.5, 1.0, 0.5])
     a_des = np.array([0.0, 0.0, -0.5 + np.pi / 2, 0.5, 1.0])  # == (-0.5 + pi/2 - pi/2, 1, 0.5) ... swapped
     _, a_dot = ctl.command(a, a_des, np.zeros(5))
@@ -43,7 +45,7 @@ def test_covariance_form_reproduces_commanded_sigma_dot(seed: int) -> None:
     a = abstract_state(random_team(rng, 10))
     a_des = np.array([*rng.normal(size=2), rng.uniform(-3, 3), *rng.uniform(0.2, 3, size=2)])
     ff = rng.normal(size=5) * 0.1
-    cfg = ControllerConfig(form="covariance", k_mu=1.0, k_s=0.8)
+    cfg = ControllerConfig(form="covariance", k_mu=1.0, k_s=0.8, speed_limit=None)
     a_b, a_dot = AbstractController(cfg).command(a, a_des, ff)
     expected = sigma_dot(a_des, ff) + 0.8 * (to_covariance(a_des)[1] - to_covariance(a)[1])
     np.testing.assert_allclose(sigma_dot(a_b, a_dot), expected, atol=1e-9)
@@ -53,7 +55,9 @@ def test_covariance_form_reproduces_commanded_sigma_dot(seed: int) -> None:
 def test_covariance_form_on_an_exact_circle_is_finite() -> None:
     a = np.array([0.0, 0.0, 0.0, 1.0, 1.0])
     a_des = np.array([0.0, 0.0, np.pi / 4, 2.0, 0.5])
-    a_b, a_dot = AbstractController(ControllerConfig(form="covariance")).command(a, a_des, np.zeros(5))
+    a_b, a_dot = AbstractController(ControllerConfig(form="covariance", speed_limit=None)).command(
+        a, a_des, np.zeros(5)
+    )
     assert np.all(np.isfinite(a_dot))
     expected = 2.0 * (to_covariance(a_des)[1] - np.eye(2))
     np.testing.assert_allclose(sigma_dot(a_b, a_dot), expected, atol=1e-12)
@@ -78,7 +82,7 @@ def test_speed_limit_scales_the_whole_command() -> None:
     a = np.array([0.0, 0.0, 0.0, 1.0, 0.5])
     a_des = np.array([5.0, 5.0, 1.0, 3.0, 0.2])
     _, limited = AbstractController(cfg).command(a, a_des, np.zeros(5))
-    _, free = AbstractController(ControllerConfig()).command(a, a_des, np.zeros(5))
+    _, free = AbstractController(ControllerConfig(speed_limit=None)).command(a, a_des, np.zeros(5))
     assert fastest_robot_speed(a, limited, cfg.extent_sigmas) == pytest.approx(0.2)
     ratio = limited / free
     np.testing.assert_allclose(ratio, ratio[0])

@@ -8,19 +8,20 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from skyherd.abstraction import velocity_field
-from skyherd.transport.broadcast import Broadcast
 from skyherd.errors import ScenarioError
 from skyherd.ground import (
     DiffDrive,
+    GroundConfig,
     GroundRobot,
     apply_motor_limits,
-    ground_command,
     reference_point,
     reference_to_unicycle,
+    robot_step,
     unicycle_to_reference,
     unicycle_to_wheels,
     wheels_to_unicycle,
 )
+from skyherd.transport.broadcast import Broadcast
 from skyherd.world.kinematic import KinematicWorld, half_turn
 
 seeds = st.integers(min_value=0, max_value=2**32 - 1)
@@ -109,15 +110,15 @@ def test_world_integrates_arcs_exactly() -> None:
     np.testing.assert_allclose(np.linalg.norm(world.heading, axis=1), 1.0, atol=1e-12)
 
 
-def test_ground_command_is_the_same_alone_or_stacked(rng: np.random.Generator) -> None:
+def test_robot_step_is_the_same_alone_or_stacked(rng: np.random.Generator) -> None:
     robot = DiffDrive(v_min=0.03)
     msg = Broadcast(stamp=0.0, a=np.array([0.1, 0.2, 0.3, 1.2, 0.7]), a_dot=rng.normal(size=5) * 0.2)
     th = rng.uniform(-np.pi, np.pi, 30)
     heading = np.column_stack([np.cos(th), np.sin(th)])
     q = rng.normal(size=(30, 2))
-    team = ground_command(q, heading, msg, robot)
+    team = robot_step(q, heading, msg, GroundConfig(robot))
     for i in range(30):
-        one = ground_command(q[i], heading[i], msg, robot)
+        one = robot_step(q[i], heading[i], msg, GroundConfig(robot))
         np.testing.assert_allclose([one.left, one.right], [team.left[i], team.right[i]], atol=1e-15)
     np.testing.assert_allclose(team.u_tilde, velocity_field(q, msg.a, msg.a_dot), atol=1e-12)
 

@@ -10,13 +10,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from skyherd.transport.broadcast import SIZE, Broadcast, MessageError
 from skyherd.errors import ScenarioError
-from skyherd.ground.controller import ground_command
+from skyherd.ground.law import GroundConfig, extrapolate, robot_step
 from skyherd.runtime.faults import JUNK, converged_mask, parse_fault, time_to_converge
-from skyherd.runtime.robot import decide, extrapolate
+from skyherd.runtime.robot import decide
+from skyherd.sim.compose import ground_config
 from skyherd.sim.scenario import load_scenario
 from skyherd.transport import cdr
+from skyherd.transport.broadcast import SIZE, Broadcast, MessageError
 from skyherd.transport.messages import (
     AERIAL_SIZE,
     EXTRAPOLATED,
@@ -200,33 +201,34 @@ def _pose(t: float) -> Pose:
     )
 
 
-def test_decide_is_ground_command_on_a_fresh_broadcast():
-    sc = load_scenario("waypoints")
-    robot = sc.robot.build()
+def _config(avoidance: bool = False) -> GroundConfig:
+    sc = load_scenario("waypoints").override({"avoidance.enabled": avoidance})
+    return ground_config(sc, timeout=0.5)
+
+
+def test_decide_is_the_robot_law_on_a_fresh_broadcast():
+    config = _config()
     msg = Broadcast(stamp=1.0, a=[0.1, 0.2, 0.3, 1.2, 0.6], a_dot=[0.05, 0, 0.1, -0.1, 0.02], seq=50)
-    cmd, flags = decide(_pose(1.0), msg, sc, robot, 0.5, None)
-    ref = ground_command(
-        np.array([0.3, -0.2]), np.array([np.cos(0.4), np.sin(0.4)]), msg, robot, sc.controller.law
-    )
+    cmd, flags = decide(_pose(1.0), msg, config)
+    ref = robot_step(np.array([0.3, -0.2]), np.array([np.cos(0.4), np.sin(0.4)]), msg, config)
     assert flags == 0
     assert float(cmd.left) == float(ref.left) and float(cmd.right) == float(ref.right)
 
 
 def test_decide_extrapolates_then_stops_after_the_timeout():
-    sc = load_scenario("waypoints")
-    robot = sc.robot.build()
+    config = _config()
     msg = Broadcast(stamp=1.0, a=[0.1, 0.2, 0.3, 1.2, 0.6], a_dot=[0.05, 0, 0.1, -0.1, 0.02], seq=50)
-    cmd, flags = decide(_pose(1.2), msg, sc, robot, 0.5, None)
+    cmd, flags = decide(_pose(1.2), msg, config)
     assert flags == EXTRAPOLATED
-    ext = extrapolate(msg, 1.2)
-    np.testing.assert_allclose(ext.a, msg.a + 0.2 * msg.a_dot)
-    ref = ground_command(
-        np.array([0.3, -0.2]), np.array([np.cos(0.4), np.sin(0.4)]), ext, robot, sc.controller.law
-    )
+    a, a_dot = extrapolate(msg, 1.2)
+    np.testing.assert_allclose(a, msg.a + 0.2 * msg.a_dot)
+    carried = Broadcast(stamp=1.2, a=a, a_dot=a_dot, seq=50)
+    ref = robot_step(np.array([0.3, -0.2]), np.array([np.cos(0.4), np.sin(0.4)]), carried, config)
     assert float(cmd.left) == float(ref.left)
-    cmd, flags = decide(_pose(1.52), msg, sc, robot, 0.5, None)
-    assert cmd is None and flags == STOPPED
-    assert decide(_pose(0.0), None, sc, robot, 0.5, None) == (None, STOPPED)
+    cmd, flags = decide(_pose(1.52), msg, config)
+    assert cmd.stopped and flags == STOPPED and float(cmd.left) == 0.0 == float(cmd.right)
+    cmd, flags = decide(_pose(0.0), None, config)
+    assert cmd.stopped and flags == STOPPED
 
 
 def test_fault_specs_parse_and_bad_ones_say_why():
@@ -282,22 +284,21 @@ def test_process_commands_turn_bad_options_into_one_line(args, why):
 
 
 def test_decide_adds_avoidance_from_the_robots_own_view():
-    from skyherd.abstraction.nullspace import team_avoidance
-    from skyherd.runtime.robot import load_avoidance
+    """The robot process's decision from its own view equals the simulator's stacked evaluation of the same
+    law with the team's avoidance (row 0), with a triad acting on robot 0."""
+    from skyherd.sim.team import TeamView
+    from skyherd.world.neighbours import NeighbourSensor
 
-    sc = load_scenario("waypoints")
-    robot = sc.robot.build()
-    config = sc.avoidance_config(robot)
-    avoid = load_avoidance(sc, robot)
-    assert avoid is not None
+    config = _config(avoidance=True)
+    assert config.avoidance is not None
     team = np.array([[0.0, 0.0], [0.35, 0.05], [0.6, 0.6], [-0.9, 0.4]])  # 0 and 1 in danger, 2 the third
-    u_team = team_avoidance(team, config)
-    assert np.any(u_team[0] != 0)
-    h = np.array([1.0, 0.0])
-    pose = Pose(stamp=1.0, step=50, robot=0, q=team[0], heading=h, neighbours=team[1:])
+    heading = np.tile([1.0, 0.0], (4, 1))
     msg = Broadcast(stamp=1.0, a=[0.1, 0.2, 0.3, 1.2, 0.6], a_dot=[0.05, 0, 0.1, -0.1, 0.02], seq=50)
-    cmd, _ = decide(pose, msg, sc, robot, 0.5, avoid)
-    np.testing.assert_allclose(cmd.u_hat, u_team[0], atol=1e-12)
-    ref = ground_command(team[0], h, msg, robot, sc.controller.law, u_team[0], hold=True)
-    assert float(cmd.left) == pytest.approx(float(ref.left), abs=1e-12)
-    assert float(cmd.right) == pytest.approx(float(ref.right), abs=1e-12)
+    view = TeamView.sense(team, NeighbourSensor(config.avoidance.reach), config.avoidance)
+    stacked = robot_step(team, heading, msg, config, view)
+    assert np.any(stacked.u_hat[0] != 0)
+    pose = Pose(stamp=1.0, step=50, robot=0, q=team[0], heading=heading[0], neighbours=team[1:])
+    cmd, _ = decide(pose, msg, config)
+    np.testing.assert_allclose(cmd.u_hat, stacked.u_hat[0], atol=1e-12)
+    np.testing.assert_allclose(cmd.u_tilde, stacked.u_tilde[0], atol=1e-12)
+    assert float(cmd.left) == pytest.approx(float(stacked.left[0]), abs=1e-12)

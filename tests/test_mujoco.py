@@ -21,10 +21,10 @@ except Exception as err:  # ImportError, or an OpenGL backend named by MUJOCO_GL
 
 from skyherd.errors import ScenarioError
 from skyherd.model.diffdrive import SCARAB, DiffDrive
-from skyherd.sim.output import write_run
+from skyherd.sim.artifacts import write_run
+from skyherd.sim.compose import build_world
 from skyherd.sim.scenario import load_scenario, parse_scenario
 from skyherd.sim.simulator import Simulation
-from skyherd.world import make_world
 from skyherd.world.kinematic import KinematicWorld
 from skyherd.world.physics import ModelError, MujocoWorld, PhysicsError, ScarabBody, team_mjcf
 
@@ -167,7 +167,7 @@ def test_world_interface_matches_the_kinematic_world() -> None:
     one.step(left, right, DT)
     assert np.array_equal(one.q, phys.q)
     assert np.allclose(phys.q, phys.poses()[:, :2] + SCARAB.offset * phys.heading)
-    with pytest.raises(ValueError, match="every robot"):
+    with pytest.raises(PhysicsError, match="every robot"):
         fresh = MujocoWorld(pose, SCARAB)
         fresh.step(left[2:], right[2:], DT, slice(2, 4))
 
@@ -237,10 +237,10 @@ def test_sinusoid_on_physics_stays_stable_and_apart(tmp_path) -> None:
     assert summary["contacts"] == 0 and summary["backend"] == "mujoco"
 
 
-def test_make_world_picks_the_backend() -> None:
+def test_build_world_picks_the_backend() -> None:
     sc = load_scenario("waypoints").with_overrides(backend="mujoco")
     pose = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 1.0, 0.0]])
-    world = make_world(sc, pose, sc.robot.build())
+    world = build_world(sc, pose)
     assert isinstance(world, MujocoWorld) and world.n == 4
     assert world.model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     assert world.model.opt.timestep == sc.physics.timestep

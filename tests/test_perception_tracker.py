@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 
 from skyherd.abstraction.phi import abstract_state
-from skyherd.aerial.estimator import Observation, TruthEstimator, make_estimator
+from skyherd.aerial.estimator import Observation, TruthEstimator
 from skyherd.aerial.perception.estimators import TrackerEstimator
 from skyherd.aerial.perception.filter import FilterConfig
 from skyherd.aerial.perception.tracker import OverheadTracker, TrackerConfig, reference_points
 from skyherd.errors import ScenarioError, SkyherdError
+from skyherd.sim.compose import build_estimator
 from skyherd.sim.scenario import load_scenario, parse_scenario
 from skyherd.sim.simulator import Simulation
 
@@ -64,12 +65,12 @@ def test_reference_points_from_poses():
     np.testing.assert_allclose(reference_points(pose, 0.05), [[1.05, 2.0], [0.0, 0.05]], atol=1e-15)
 
 
-def test_make_estimator_names():
+def test_build_estimator_names():
     sc = load_scenario("waypoints")
-    assert isinstance(make_estimator("truth"), TruthEstimator)
-    assert isinstance(make_estimator("tracker", scenario=sc, robot=sc.robot.build()), TrackerEstimator)
-    with pytest.raises(ValueError, match="unknown estimator"):
-        make_estimator("sonar")
+    assert isinstance(build_estimator(sc), TruthEstimator)
+    assert isinstance(build_estimator(sc.with_overrides(estimator="tracker")), TrackerEstimator)
+    with pytest.raises(ScenarioError, match="estimator"):
+        sc.with_overrides(estimator="sonar")
 
 
 def test_scenario_estimator_field_is_checked():
@@ -147,11 +148,12 @@ def test_cli_run_with_the_camera(tmp_path):
 
 def test_estimation_figures(tmp_path):
     pytest.importorskip("cv2")
+    from skyherd.sim.compose import camera_replay
     from skyherd.viz.camera_figures import write_estimation_figures
 
     sc = load_scenario("waypoints").with_overrides(estimator="camera", duration=2.0)
     res = Simulation(sc).run()
-    paths = write_estimation_figures(res, tmp_path)
+    paths = write_estimation_figures(res, tmp_path, camera_replay(sc))
     assert [p.name for p in paths] == ["estimate.png", "camera_view.png"]
     assert all(p.stat().st_size > 10_000 for p in paths)
 

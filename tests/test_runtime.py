@@ -21,17 +21,18 @@ import pytest
 
 zenoh = pytest.importorskip("zenoh")
 
-from skyherd.transport.broadcast import Broadcast  # noqa: E402
 from skyherd.cli.processes import resolve_scenario  # noqa: E402
-from skyherd.ground.controller import ground_command  # noqa: E402
-from skyherd.ground.motor import wheels_to_unicycle  # noqa: E402
+from skyherd.ground.law import robot_step  # noqa: E402
+from skyherd.model.diffdrive import wheels_to_unicycle  # noqa: E402
 from skyherd.runtime.clock import ClockConfig  # noqa: E402
 from skyherd.runtime.common import StopFlag  # noqa: E402
 from skyherd.runtime.faults import JUNK, parse_fault  # noqa: E402
 from skyherd.runtime.launch import LaunchOptions, launch, listening_ports  # noqa: E402
 from skyherd.runtime.robot import RobotNode, RobotOptions  # noqa: E402
+from skyherd.sim.compose import ground_config  # noqa: E402
 from skyherd.sim.simulator import Simulation  # noqa: E402
 from skyherd.transport import cdr  # noqa: E402
+from skyherd.transport.broadcast import Broadcast  # noqa: E402
 from skyherd.transport.messages import STOPPED, Pose, Wheels  # noqa: E402
 from skyherd.transport.zenoh_bus import (  # noqa: E402
     Counters,
@@ -198,7 +199,7 @@ def test_one_robot_process_is_ground_command_and_speaks_ros2(tmp_path):
         got = wheels_in.get(10.0)
         assert got is not None
         w = got[1]
-        ref = ground_command(np.array([0.3, -0.2]), heading, msg, sc.robot.build(), sc.controller.law)
+        ref = robot_step(np.array([0.3, -0.2]), heading, msg, ground_config(sc))
         assert (w.left, w.right, w.step, w.bcast_seq, w.flags) == (
             float(ref.left),
             float(ref.right),
@@ -210,7 +211,7 @@ def test_one_robot_process_is_ground_command_and_speaks_ros2(tmp_path):
         while not twists and time.monotonic() < deadline:
             time.sleep(0.01)
         (lin, ang) = cdr.decode_twist(twists[0])
-        v, omega = wheels_to_unicycle(w.left, w.right, sc.robot.build().wheel_base)
+        v, omega = wheels_to_unicycle(w.left, w.right, sc.robot.wheel_base)
         assert lin == (pytest.approx(float(v)), 0.0, 0.0) and ang == (0.0, 0.0, pytest.approx(float(omega)))
         ppub.put(
             Pose(

@@ -7,7 +7,7 @@ import pytest
 
 from skyherd.abstraction import abstract_state, to_covariance, velocity_field
 from skyherd.abstraction.ellipse import abstract_error
-from skyherd.sim.output import write_run
+from skyherd.sim.artifacts import write_run
 from skyherd.sim.scenario import load_scenario, parse_scenario
 from skyherd.sim.simulator import Simulation
 

@@ -51,7 +51,7 @@ class ControllerConfig:
     k_s: Positive = 2.0
     form: ControllerForm = "covariance"
     law: Literal["lyapunov", "eq11"] = "lyapunov"
-    speed_limit: Positive | Literal["auto"] | None = None
+    speed_limit: Positive | Literal["auto"] | None = "auto"
     extent_sigmas: Positive = 2.5
 
     def __post_init__(self) -> None:

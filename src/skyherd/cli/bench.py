@@ -84,7 +84,16 @@ def bench(
     with progress_bar("bench", len(ns)) as advance:
         rows = run_bench(ns, min_time=min_time, progress=advance, backend=backend)
     table = Table(title=f"one full control step (median), one process, {backend} world")
-    for col in ("N", "step", "per robot-step", "real-time factor", "peak memory", "memory / robot"):
+    cols = (
+        "N",
+        "step",
+        "per robot-step",
+        "q += dt u (same N)",
+        "real-time factor",
+        "peak memory",
+        "memory / robot",
+    )
+    for col in cols:
         table.add_column(col, justify="right")
     for r in rows:
         step = r["step_s"]
@@ -92,6 +101,7 @@ def bench(
             f"{r['N']:,}",
             f"{step * 1e3:.3f} ms",
             f"{r['ns_per_robot_step'] / 1e3:.4f} us",
+            f"{r['euler_s'] * 1e3:.3f} ms ({step / r['euler_s']:.0f}x)",
             f"{r['real_time_factor']:,.1f}",
             f"{r['peak_bytes'] / 2**20:.1f} MiB",
             f"{r['peak_bytes_per_robot']:.0f} B",

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from skyherd.sim.scenario import load_scenario, parse_scenario
+from skyherd.sim.scenario import load_scenario
 from skyherd.sim.simulator import Simulation
 
 DEFAULT_SIZES = (25, 1_000, 10_000, 100_000, 1_000_000)
@@ -31,11 +31,10 @@ def bench_step(
     n: int, min_time: float = 1.0, min_steps: int = 5, backend: str = "kinematic"
 ) -> dict[str, Any]:
     """Median wall time of ``Simulation.step(record=False)`` for n robots on the sinusoid scenario."""
-    sc = load_scenario("sinusoid").with_overrides(robots=n, duration=1e6, backend=backend)
-    data = sc.model_dump()
-    data["avoidance"]["enabled"] = False  # the core step; ``bench_avoidance`` times it with avoidance
-    data["avoidance"]["packing_bound"] = False  # the sinusoid's shape, as commanded, at every N
-    sc = parse_scenario(data, "bench")
+    # the core step (``bench_avoidance`` times it with avoidance), the sinusoid's shape as commanded at every N
+    changes = {"robots": n, "duration": 1e6, "backend": backend}
+    changes |= {"avoidance.enabled": False, "avoidance.packing_bound": False}
+    sc = load_scenario("sinusoid").override(changes, "bench")
     gc.collect()
     tracemalloc.start()
     base = tracemalloc.get_traced_memory()[0]
@@ -55,6 +54,8 @@ def bench_step(
     return {
         "N": n,
         "backend": backend,
+        # for scale, in the same run: one bare Euler pass over the same number of robots
+        "euler_s": euler_pass(n, min_time=min(min_time, 0.5)),
         "real_time_factor": sc.dt / med,
         "steps": len(times),
         "step_s": med,
@@ -64,6 +65,19 @@ def bench_step(
         "peak_bytes": int(peak),
         "peak_bytes_per_robot": peak / n,
     }
+
+
+def euler_pass(n: int, min_time: float = 0.5, min_steps: int = 5) -> float:
+    """Median wall time of ``q += dt * u`` for (n, 2) float64 arrays: the least any step must do."""
+    rng = np.random.default_rng(0)
+    q, u = rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
+    times: list[float] = []
+    t_end = time.perf_counter() + min_time
+    while len(times) < min_steps or time.perf_counter() < t_end:
+        t0 = time.perf_counter()
+        q += 0.02 * u
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
 
 
 def run_bench(
@@ -101,19 +115,17 @@ def bench_camera(
     """
     from skyherd.abstraction.ellipse import abstract_error
     from skyherd.abstraction.phi import abstract_state
-    from skyherd.aerial.estimator import Observation
-    from skyherd.aerial.perception import make_perception_estimator
+    from skyherd.aerial.perception import CameraEstimator
     from skyherd.aerial.perception.altitude import fit_altitude
-    from skyherd.sim.scenario import parse_scenario
-    from skyherd.sim.simulator import initial_poses
+    from skyherd.model.observation import Observation
+    from skyherd.sim.compose import build_estimator, initial_poses
 
-    data = load_scenario("sinusoid").model_dump()
-    data.update(robots=robots, seed=seed, estimator="camera")
-    data["perception"]["camera"].update(width=width, height=height)
-    data["perception"]["filter"]["kind"] = "none"
-    sc = parse_scenario(data, "camera bench")
-    robot = sc.robot.build()
-    est = make_perception_estimator("camera", sc, robot)
+    changes = {"robots": robots, "seed": seed, "estimator": "camera", "perception.filter.kind": "none"}
+    changes |= {"perception.camera.width": width, "perception.camera.height": height}
+    sc = load_scenario("sinusoid").override(changes, "camera bench")
+    robot = sc.robot
+    est = build_estimator(sc)
+    assert isinstance(est, CameraEstimator)
     rng = np.random.default_rng([seed, 7])
     pose = initial_poses(sc, rng)
     pose[:, 1] *= np.sqrt(sc.trajectory.s2 / sc.trajectory.s1)  # the trajectory's shape, so theta is defined
@@ -177,13 +189,8 @@ def bench_avoidance(
     half its skin), the triad rule and everything of ``bench_step``. The figure is the mean over all timed
     steps, rebuilds included (a median would hide them).
     """
-    data = load_scenario("crowd").model_dump()
-    data.update(robots=n, duration=1e6)
-    if spacing is not None:
-        data["start"]["spacing"] = spacing
-    if jitter is not None:
-        data["start"]["jitter"] = jitter
-    sc = parse_scenario(data, "avoidance bench")
+    changes = {"robots": n, "duration": 1e6, "start.spacing": spacing, "start.jitter": jitter}
+    sc = load_scenario("crowd").override(changes, "avoidance bench")
     sim = Simulation(sc)
     sim.step(record=False)
     rebuilds0 = sim.sensor.rebuilds

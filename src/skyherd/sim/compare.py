@@ -69,9 +69,7 @@ def compare_forms(
             mses.append(res.summary["mse_whole_run"])
             if progress is not None:
                 progress(1)
-        sin = load_scenario("sinusoid").model_dump()
-        sin["controller"]["form"] = form
-        sin_res = Simulation(parse_scenario(sin)).run()
+        sin_res = Simulation(load_scenario("sinusoid").override({"controller.form": form})).run()
         if progress is not None:
             progress(1)
         out[form] = {

@@ -24,7 +24,7 @@ from skyherd.aerial.trajectory import Trajectory
 from skyherd.errors import ConfigurationError
 from skyherd.ground.law import GroundConfig
 from skyherd.model.diffdrive import DiffDrive
-from skyherd.sim.scenario import Scenario, parse_scenario
+from skyherd.sim.scenario import Scenario
 from skyherd.world.base import World
 from skyherd.world.kinematic import KinematicWorld
 
@@ -170,10 +170,7 @@ def camera_replay(scenario: Scenario) -> CameraReplay:
     """What re-renders a recorded run's camera frames: an unfiltered camera estimator of this scenario."""
     from skyherd.viz.camera_figures import CameraReplay
 
-    data = scenario.model_dump()
-    data["estimator"] = "camera"
-    data["perception"]["filter"]["kind"] = "none"
-    sc = parse_scenario(data, "camera view")
+    sc = scenario.override({"estimator": "camera", "perception.filter.kind": "none"}, "camera view")
     estimator = build_estimator(sc)
     assert isinstance(estimator, CameraEstimator)
     p = sc.perception

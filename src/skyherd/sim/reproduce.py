@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from skyherd.sim.scenario import Scenario, load_scenario, parse_scenario
+from skyherd.sim.scenario import Scenario, load_scenario
 from skyherd.sim.simulator import Simulation
 
 PAPER_TABLE1 = {
@@ -35,13 +35,9 @@ class Row:
 
 
 def _variant(name: str, robots: int, v_min: float, backend: str = "kinematic", **start: Any) -> Scenario:
-    data = load_scenario(name).model_dump()
-    data["robots"] = robots
-    data["backend"] = backend
-    data["robot"]["v_min"] = v_min
-    data["start"].update(start)
-    data["aerial"]["z_des"] = 3.0
-    return parse_scenario(data, f"table1 {name}")
+    changes = {"robots": robots, "backend": backend, "robot.v_min": v_min, "aerial.z_des": 3.0}
+    changes |= {f"start.{key}": value for key, value in start.items()}
+    return load_scenario(name).override(changes, f"table1 {name}")
 
 
 def table1_rows(robots: int = 25, backend: str = "kinematic") -> list[Row]:
@@ -107,15 +103,18 @@ def table2_scenario(estimator: str = "camera") -> Scenario:
     """The ``waypoints`` built-in as the paper flew it: 4 robots, v_min = 0.03 m/s, the way-points
     {1, 1, 0.5, 1, 0.5} then {1, -1, -0.5, 0.5, 1}, the aerial robot held at 1.5 m (it starts there, above
     the team) and the abstract state estimated by ``estimator`` (the camera)."""
-    data = load_scenario("waypoints").model_dump()
-    data["robots"] = 4
-    data["robot"]["v_min"] = 0.03
-    data["estimator"] = estimator
-    data["aerial"]["z_des"] = 1.5
-    data["aerial"]["start"] = (float(data["start"]["center"][0]), float(data["start"]["center"][1]), 1.5)
-    data["perception"]["altitude"]["mode"] = "fixed"
-    data["trajectory"]["points"] = [(1.0, 1.0, 0.5, 1.0, 0.5), (1.0, -1.0, -0.5, 0.5, 1.0)]
-    return parse_scenario(data, "table2 waypoints")
+    base = load_scenario("waypoints")
+    cx, cy = base.start.center
+    changes = {
+        "robots": 4,
+        "robot.v_min": 0.03,
+        "estimator": estimator,
+        "aerial.z_des": 1.5,
+        "aerial.start": (float(cx), float(cy), 1.5),
+        "perception.altitude.mode": "fixed",
+        "trajectory.points": [(1.0, 1.0, 0.5, 1.0, 0.5), (1.0, -1.0, -0.5, 0.5, 1.0)],
+    }
+    return base.override(changes, "table2 waypoints")
 
 
 def run_table2(

@@ -167,7 +167,7 @@ class Scenario(_Strict):
     """Which world simulates the robots (see ``skyherd.sim.compose.build_world``)."""
     start: StartConfig = StartConfig()
     robot: DiffDrive = DiffDrive()
-    controller: ControllerConfig = ControllerConfig(speed_limit="auto")
+    controller: ControllerConfig = ControllerConfig()
     trajectory: Annotated[SinusoidSection | WaypointsSection | KeyframesSection, Field(discriminator="kind")]
     avoidance: AvoidanceSection = AvoidanceSection()
     aerial: FlightConfig = FlightConfig()
@@ -295,7 +295,10 @@ def _format_errors(err: ValidationError, source: str) -> str:
             for p in e["loc"]
             if not (isinstance(p, str) and p in ("sinusoid", "waypoints", "keyframes"))
         )
-        msg = e["msg"].removeprefix("Value error, ")
+        # the sections that are the domain's dataclasses say "unexpected keyword argument" for an unknown
+        # field; say it as every other section does
+        msg = "Extra inputs are not permitted" if e["type"] == "unexpected_keyword_argument" else e["msg"]
+        msg = msg.removeprefix("Value error, ")
         got = e.get("input")
         shown = "" if isinstance(got, dict) or e["type"] == "missing" else f" (got {got!r})"
         lines.append(f"{source}: {loc or '<top level>'}: {msg}{shown}")
