@@ -18,6 +18,7 @@ __all__ = [
     "Broadcast",
     "ControllerConfig",
     "DiffDrive",
+    "GroundConfig",
     "GroundRobot",
     "ScenarioError",
     "ShapeCommandError",
@@ -27,6 +28,5 @@ __all__ = [
     "Waypoints",
     "abstract_state",
     "robot_step",
-    "GroundConfig",
     "velocity_field",
 ]

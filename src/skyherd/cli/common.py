@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
+from typing import Any
 
 from rich.console import Console
 from rich.progress import (
@@ -34,7 +35,11 @@ def progress_bar(description: str, total: int) -> Iterator[Callable[[int], None]
         transient=False,
     ) as bar:
         task = bar.add_task(description, total=total)
-        yield lambda k=1: bar.advance(task, k)
+
+        def advance(k: int = 1) -> None:
+            bar.advance(task, k)
+
+        yield advance
 
 
 def fmt(x: float | None, digits: int = 4) -> str:
@@ -58,7 +63,7 @@ def team_sizes(text: str) -> tuple[int, ...]:
     return sizes
 
 
-def mse_table(summary: dict, title: str) -> Table:
+def mse_table(summary: Mapping[str, Any], title: str) -> Table:
     """The steady-state and whole-run MSE of a run's summary, as one table."""
     table = Table(title=title)
     for col in ("MSE", "xy (m^2)", "theta (rad^2)", "shape"):

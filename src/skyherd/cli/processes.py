@@ -366,7 +366,7 @@ def launch(
             )
     except KeyboardInterrupt:
         console.print("[yellow]interrupted: every process stopped[/]")
-        raise SystemExit(130)
+        raise SystemExit(130) from None
     s, rt = result.summary, result.summary["runtime"]
     console.print(
         mse_table(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import click
 from rich.table import Table
@@ -97,7 +98,7 @@ def table1(trials: int, robots: int, json_path: Path | None, backend: str, estim
 
 def _table1_compared(trials: int, robots: int, json_path: Path | None, backend: str) -> None:
     """Table I on the kinematic world and on ``backend``, each figure of one beside the other's."""
-    results: dict[str, list[dict]] = {}
+    results: dict[str, list[dict[str, Any]]] = {}
     for name in ("kinematic", backend):
         rows = table1_rows(robots, name)
         with progress_bar(f"Table I, {name}", trials * len(rows)) as advance:
@@ -118,7 +119,7 @@ def _table1_compared(trials: int, robots: int, json_path: Path | None, backend: 
         "matches",
     ):
         table.add_column(col)
-    for i, kin in enumerate(results["kinematic"]):
+    for i, _kin in enumerate(results["kinematic"]):
         for name in ("kinematic", backend):
             r = results[name][i]
             cells = [f"{fmt(r['mse'][k])} [{r['paper'][k]:.4f}]" for k in ("xy", "theta", "shape")]

@@ -163,7 +163,8 @@ def run(
     if est and sc.estimator != "truth":
         rms = est["rms"]
         console.print(
-            f"estimator {sc.estimator}: RMS error of a_est against phi(q) in the windows: mu {fmt(rms['mu'])} m, "
+            f"estimator {sc.estimator}: RMS error of a_est against phi(q) in the windows: "
+            f"mu {fmt(rms['mu'])} m, "
             f"theta {fmt(rms['theta'])} rad (|s1 - s2| >= {est['theta_excluded_below']:g} (s1 + s2)), "
             f"s1 {fmt(rms['s1'])}, s2 {fmt(rms['s2'])}; robots seen min {est['n_seen_min']} "
             f"mean {est['n_seen_mean']:.1f}"

@@ -83,7 +83,8 @@ def stress(
     checkpoint: Path | None = None,
 ) -> None:
     """Seeded trials with avoidance, without it, and with plain repulsion: collisions, the smallest
-    separation (units of 2 epsilon), the abstract-state MSE, max |d phi u_hat| and how often avoidance acted."""
+    separation (units of 2 epsilon), the abstract-state MSE, max |d phi u_hat| and how often avoidance
+    acted."""
     sizes = team_sizes(robots)
     names = tuple(s for s in scenarios.split(",") if s)
     for name in names:

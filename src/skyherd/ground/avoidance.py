@@ -44,7 +44,8 @@ def robot_avoidance(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConf
     view = _view(q_i, neighbours, config)
     if view.shape[0] < 2:
         return np.zeros(2)
-    return avoidance_from_pairs(view, near_pairs(view, config), config).u_hat[0].copy()
+    u_hat: Array = avoidance_from_pairs(view, near_pairs(view, config), config).u_hat[0].copy()
+    return u_hat
 
 
 def in_danger(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConfig) -> bool:

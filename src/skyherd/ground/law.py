@@ -1,4 +1,4 @@
-"""The ground robot's law: its own pose, its own view of its neighbours and the broadcast in, wheel speeds out.
+"""The ground robot's law: own pose, own view of the neighbours and the broadcast in, wheel speeds out.
 
 ``robot_step`` is the one place where the chain of Fig. 1(b)'s ground robot is assembled:
 

@@ -13,7 +13,7 @@ broadcast (a radio outage) while everything else goes on.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +31,7 @@ from skyherd.transport.zenoh_bus import Counters, Inbox, Keys, ZenohConfig, clos
 
 @dataclass(frozen=True)
 class AerialOptions:
-    clock: ClockConfig = ClockConfig()
+    clock: ClockConfig = field(default_factory=ClockConfig)
     blackout: tuple[float, float] | None = None
     """[t0, t1) of the observation clock during which no broadcast is sent."""
     stats: Path | None = None
@@ -69,7 +69,7 @@ class AerialNode:
     def _pong(self, query: Any) -> None:
         try:
             query.reply(f"{self.keys.team}/aerial/ping", b"ok")
-        except Exception:
+        except Exception:  # noqa: BLE001  (the asking robot may be gone; it asks again)
             pass
 
     def handle(self, obs: ObservationMsg) -> None:
@@ -120,7 +120,7 @@ class AerialNode:
                 obs = newer[1]
             try:
                 self.handle(obs)
-            except Exception as err:  # a degenerate observation must not end the process
+            except Exception as err:  # noqa: BLE001  (a degenerate observation must not end the process)
                 self.counters.errors.append(f"step {obs.step}: {err}")
         return 0
 

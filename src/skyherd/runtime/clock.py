@@ -67,7 +67,7 @@ class Clock:
         """The run begins now (step 0)."""
 
     def end_period(self, step: int, stop: threading.Event) -> bool:
-        """Wait, if this clock does, for the end of ``step``'s period; False if that end had already passed."""
+        """Wait, if this clock does, for the end of ``step``'s period; False if it had already passed."""
         return True
 
     def holds(self, times: tuple[float, ...]) -> list[float]:

@@ -82,6 +82,7 @@ def run_node(node_class: Any, scenario: Any, options: Any, zcfg: Any, keys: Any)
     stop = StopFlag().install()
     node = node_class(scenario, options, zcfg, keys, stop)
     try:
-        return node.run()
+        code: int = node.run()
+        return code
     finally:
         node.close()

@@ -154,6 +154,8 @@ def outcome(
     if fault.at is not None:
         out["converged_before"] = bool(ok[t < fault.at - 1e-9][-10:].all()) if (t < fault.at).any() else False
     if fault.kind in ("blackout", "kill-aerial"):
+        # parse_fault gives every fault but drop a time, so fault.at and fault.end are set here and below
+        assert fault.at is not None and fault.end is not None
         after = t >= fault.at - 1e-9
         first_stop = np.nonzero(after & all_stopped)[0]
         out["time_to_stop"] = float(t[first_stop[0]] - fault.at) if first_stop.size else None
@@ -163,6 +165,7 @@ def outcome(
         out["time_to_converge"] = time_to_converge(t, ok, fault.end)
         out["all_stopped_steps"] = int(all_stopped.sum())
     elif fault.kind == "kill-robot":
+        assert fault.at is not None and fault.end is not None and fault.robot is not None
         col = fault.robot
         dead = flags[:, col] >= 256 if col < flags.shape[1] else np.zeros(len(t), bool)
         idx = np.nonzero(dead)[0]
@@ -174,6 +177,7 @@ def outcome(
             out["time_to_command_again"] = float(t[min(back, len(t) - 1)] - fault.at)
         out["time_to_converge"] = time_to_converge(t, ok, fault.end)
     elif fault.kind in ("remove-robot", "add-robot"):
+        assert fault.at is not None
         n = net["present"]
         before = n[t < fault.at - 1e-9]
         out["robots_before"] = int(before[-1]) if before.size else None
@@ -187,6 +191,7 @@ def outcome(
         out["stopped_commands"] = int(np.count_nonzero(stopped & (flags < 256)))
         out["time_to_converge"] = time_to_converge(t, ok, 0.0)
     elif fault.kind == "junk":
+        assert fault.at is not None
         out["time_to_converge"] = time_to_converge(t, ok, fault.at)
     if extra:
         out.update(extra)

@@ -23,18 +23,18 @@ from typing import Any
 
 import numpy as np
 
+from skyherd.errors import TransportError
 from skyherd.runtime.clock import ClockConfig
 from skyherd.runtime.common import die_with_parent
 from skyherd.runtime.faults import JUNK, Fault, outcome
 from skyherd.sim import metrics
 from skyherd.sim.artifacts import write_run
 from skyherd.sim.compose import build_trajectory
-from skyherd.sim.record import RecordStats, RunFacts, RunResult, mse_windows, summarize
+from skyherd.sim.record import RecordStats, RunFacts, RunResult, mse_windows, summarize, write_npz
 from skyherd.sim.scenario import Scenario
 from skyherd.transport.broadcast import SIZE
 from skyherd.transport.zenoh_bus import (
     Keys,
-    TransportError,
     ZenohConfig,
     close_quietly,
     free_port,
@@ -45,7 +45,7 @@ from skyherd.transport.zenoh_bus import (
 
 @dataclass(frozen=True)
 class LaunchOptions:
-    clock: ClockConfig = ClockConfig()
+    clock: ClockConfig = field(default_factory=ClockConfig)
     timeout: float = 0.5
     sensing_radius: float | None = None
     faults: tuple[Fault, ...] = ()
@@ -60,7 +60,7 @@ class Child:
     argv: list[str]
     log: Path
     port: int
-    popen: subprocess.Popen | None = None
+    popen: subprocess.Popen[bytes] | None = None
     history: list[dict[str, Any]] = field(default_factory=list)
 
     def start(self) -> None:
@@ -70,7 +70,7 @@ class Child:
                 stdin=subprocess.DEVNULL,
                 stdout=log,
                 stderr=log,
-                preexec_fn=die_with_parent,
+                preexec_fn=die_with_parent,  # noqa: PLW1509  (prctl only; the child execs at once)
                 close_fds=True,
                 env={**os.environ, "PYTHONUNBUFFERED": "1"},
             )
@@ -80,7 +80,7 @@ class Child:
         return self.popen is not None and self.popen.poll() is None
 
     def signal(self, sig: int) -> None:
-        if self.alive():
+        if self.popen is not None and self.alive():
             try:
                 self.popen.send_signal(sig)
             except ProcessLookupError:
@@ -163,7 +163,8 @@ class Launcher:
         return child
 
     def start_world(self) -> Child:
-        argv = self._common("world", "world.stats.json") + [
+        argv = [
+            *self._common("world", "world.stats.json"),
             "--listen",
             loopback(self.world_port),
             "--record",
@@ -179,7 +180,8 @@ class Launcher:
         return self._spawn("world", argv, self.world_port)
 
     def start_aerial(self) -> Child:
-        argv = self._common("aerial", "aerial.stats.json") + [
+        argv = [
+            *self._common("aerial", "aerial.stats.json"),
             "--listen",
             loopback(self.aerial_port),
             "--connect",
@@ -192,7 +194,8 @@ class Launcher:
 
     def start_robot(self, rid: int) -> Child:
         port = free_port()
-        argv = self._common("robot", f"robot{rid}.stats.json") + [
+        argv = [
+            *self._common("robot", f"robot{rid}.stats.json"),
             "--id",
             str(rid),
             "--listen",
@@ -213,8 +216,10 @@ class Launcher:
 
     # -- faults ----------------------------------------------------------------------------------------
     def _schedule(self) -> list[tuple[float, str, Fault]]:
-        todo = []
+        todo: list[tuple[float, str, Fault]] = []
         for f in self.opt.faults:
+            if f.at is None or f.end is None:  # drop: no time, it acts all along
+                continue
             if f.kind in ("kill-robot", "kill-aerial"):
                 todo += [(f.at, "kill", f), (f.end, "restart", f)]
             elif f.kind in ("remove-robot", "add-robot", "junk"):
@@ -225,7 +230,7 @@ class Launcher:
         entry = {"fault": f.kind, "action": what, "t": self.t, "step": self.step, "wall": time.monotonic()}
         if what == "kill" and self.opt.clock.kind == "sim":
             who = "aerial" if f.kind == "kill-aerial" else f"robot/{f.robot}"
-            self._announce(who, float(f.end))
+            self._announce(who, float(f.end or f.at or 0.0))
         if f.kind == "add-robot" and self.opt.clock.kind == "sim":
             self._announce(f"robot/{self.next_id}", self.t)
         if f.kind == "kill-robot":
@@ -234,7 +239,7 @@ class Launcher:
                 self.children[name].signal(signal.SIGKILL)
                 self.children[name].reap(5)
             else:
-                self.start_robot(int(f.robot))
+                self.start_robot(int(f.robot or 0))
         elif f.kind == "kill-aerial":
             if what == "kill":
                 self.children["aerial"].signal(signal.SIGKILL)
@@ -287,7 +292,7 @@ class Launcher:
         try:
             st = json.loads(bytes(sample.payload.to_bytes()))
             self.status_q.put(st)
-        except Exception:
+        except Exception:  # noqa: BLE001  (a status that is not JSON is ignored; the next one comes)
             pass
 
     def run(self, progress: Callable[[int], None] | None = None) -> dict[str, Any]:
@@ -347,7 +352,7 @@ class Launcher:
         if self.session is not None:
             try:
                 self.session.put(self.keys.control("all"), b"stop")
-            except Exception:
+            except Exception:  # noqa: BLE001  (best effort: the processes are signalled next anyway)
                 pass
         everyone = list(self.children.values())
         end = time.monotonic() + 5
@@ -386,7 +391,7 @@ class Launcher:
 
 
 def build_result(launcher: Launcher, info: dict[str, Any]) -> tuple[RunResult, dict[str, np.ndarray]]:
-    """A ``RunResult`` from the world's record: ``skyherd run``'s summary (``summarize``) and the runtime's."""
+    """A ``RunResult`` from the world's record: ``skyherd run``'s summary (``summarize``), the runtime's."""
     sc, opt = launcher.sc, launcher.opt
     path = launcher.dir / "world.npz"
     if not path.exists():
@@ -502,7 +507,7 @@ def launch(
     # the team figures need every robot present throughout (membership faults leave NaN slots)
     present_always = bool(np.all(np.isfinite(result.arrays["q"])))
     paths = write_run(result, out, figures=figures and present_always, animation=animation)
-    np.savez_compressed(out / "transport.npz", **net)
+    write_npz(net, out / "transport.npz")
     paths.insert(-1, out / "transport.npz")
     if figures:
         from skyherd.viz.transport_figures import plot_transport

@@ -133,7 +133,7 @@ class RobotTurn:
         """Real time: the broadcast the last command on a broadcast was computed from."""
 
     def wait_for_broadcast(self, cond: threading.Condition, pose: Pose, stop: threading.Event) -> None:
-        """Lock-step (caller holds ``cond``): until the broadcast of the pose's step is in, or the window ends."""
+        """Lock-step (caller holds ``cond``): wait for the broadcast of the pose's step, or the window."""
         if self.clock.lockstep and pose.bcast_seq > self.seen_seq:
             cond.wait_for(lambda: self.seen_seq >= pose.bcast_seq or stop.is_set(), self.clock.answer_window)
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +40,7 @@ class RobotOptions:
     """What a robot process needs besides the scenario."""
 
     robot_id: int
-    clock: ClockConfig = ClockConfig()
+    clock: ClockConfig = field(default_factory=ClockConfig)
     timeout: float = 0.5
     """Seconds (of the pose's clock) without a fresh broadcast after which the robot stops."""
     drop: float = 0.0
@@ -147,7 +147,7 @@ class RobotNode:
         )
         self.pub.put(msg.to_bytes())
         if self.ros_pub is not None:
-            v, omega = wheels_to_unicycle(left, right, self.robot.wheel_base)
+            v, omega = wheels_to_unicycle(np.float64(left), np.float64(right), self.robot.wheel_base)
             self.ros_pub.put(cdr.encode_twist((float(v), 0.0, 0.0), (0.0, 0.0, float(omega))))
 
     def _handshake(self) -> None:
@@ -157,7 +157,7 @@ class RobotNode:
         while not self.stop and time.monotonic() < deadline:
             try:
                 replies = list(self.session.get(f"{self.keys.team}/aerial/ping", timeout=1.0))
-            except Exception:
+            except Exception:  # noqa: BLE001  (the aerial robot is not up yet: ask again)
                 replies = []
             if any(getattr(r, "ok", None) is not None for r in replies):
                 return

@@ -16,7 +16,8 @@ from __future__ import annotations
 import json
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -24,13 +25,14 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from skyherd.aerial.estimator import TruthEstimator
+from skyherd.errors import TransportError
 from skyherd.model.observation import Observation
 from skyherd.runtime.clock import ClockConfig, make_clock
 from skyherd.runtime.common import StopFlag, run_node, write_stats
 from skyherd.runtime.lockstep import Commands, await_aerial, await_wheels, commands_for
 from skyherd.runtime.membership import Membership
 from skyherd.sim.compose import build_trajectory, build_world
-from skyherd.sim.record import Recorder, StepRecord
+from skyherd.sim.record import Recorder, StepRecord, write_npz
 from skyherd.sim.scenario import Scenario
 from skyherd.transport.broadcast import Broadcast
 from skyherd.transport.messages import (
@@ -48,7 +50,6 @@ from skyherd.transport.zenoh_bus import (
     Inbox,
     Keys,
     Liveliness,
-    TransportError,
     ZenohConfig,
     close_quietly,
     open_session,
@@ -60,7 +61,7 @@ TRANSPORT_SERIES = ("alive", "moving", "stopped", "bcast_age", "step_wall", "aer
 
 @dataclass(frozen=True)
 class WorldOptions:
-    clock: ClockConfig = ClockConfig()
+    clock: ClockConfig = field(default_factory=ClockConfig)
     sensing_radius: float | None = None
     """Neighbours within this distance of a robot's reference point are in its pose message, m
     [default: the avoidance rule's sensing radius, or 2 m with avoidance off]."""
@@ -183,7 +184,7 @@ class WorldNode:
         if due:
             self._status(round(t / self.dt), t, "running")
         for name in due:
-            self.live.wait_for(lambda alive, name=name: name in alive or bool(self.stop), self.opt.startup)
+            self.live.wait_for(partial(_returned, name, self.stop), self.opt.startup)
             self.returns.pop(name, None)
 
     # -- membership ------------------------------------------------------------------------------------
@@ -248,8 +249,8 @@ class WorldNode:
                 prev = self.last_cmd.get(msg.robot)
                 if prev is None or msg.step >= prev.step or msg.sent_at > prev.sent_at:
                     self.last_cmd[msg.robot] = msg
-        while (item := self.state_in.get(0)) is not None:
-            self._take_state(item[1])
+        while (state := self.state_in.get(0)) is not None:
+            self._take_state(state[1])
 
     def _exchange(self, k: int, t: float) -> tuple[set[int], dict[int, Wheels]]:
         """Steps 1-4 of the exchange (``skyherd.runtime.lockstep``): who was alive, and the answers."""
@@ -381,16 +382,14 @@ class WorldNode:
 
     def write_record(self) -> None:
         """``record`` (.npz): the run's arrays as trajectory.npz holds them (``traj_*``), the transport's
-        (``net_*``) and the latencies; ``.record.npz`` (and ``.record.json``) the record's series; ``.json`` the counters."""
+        (``net_*``) and the latencies; ``.record.npz`` (and ``.record.json``) the record's series; ``.json``
+        the counters."""
         if self.opt.record is None or not self.recorder.steps:
             return
         path = Path(self.opt.record)
-        np.savez_compressed(
-            path,
-            **{f"traj_{k}": v for k, v in self.recorder.arrays().items()},
-            **{f"net_{k}": v for k, v in self.transport_arrays().items()},
-            latency=self.latencies(),
-        )
+        arrays = {f"traj_{k}": v for k, v in self.recorder.arrays().items()}
+        arrays |= {f"net_{k}": v for k, v in self.transport_arrays().items()}
+        write_npz({**arrays, "latency": self.latencies()}, path)
         self.recorder.stats().save(path.with_name(path.stem + ".record.npz"))
         t0 = min((e["wall"] for e in self.events), default=0.0)
         contacts = self.world.contact_stats()
@@ -437,6 +436,11 @@ class WorldNode:
                 *self.pose_pubs.values(),
             )
             close_quietly(self.session)
+
+
+def _returned(name: str, stop: StopFlag, alive: set[str]) -> bool:
+    """Whether process ``name`` is live again (or the world is stopping)."""
+    return name in alive or bool(stop)
 
 
 def _control(data: bytes) -> Any:

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from skyherd.sim.scenario import load_scenario
+from skyherd.sim.scenario import SinusoidSection, load_scenario
 from skyherd.sim.simulator import Simulation
 
 DEFAULT_SIZES = (25, 1_000, 10_000, 100_000, 1_000_000)
@@ -31,7 +31,8 @@ def bench_step(
     n: int, min_time: float = 1.0, min_steps: int = 5, backend: str = "kinematic"
 ) -> dict[str, Any]:
     """Median wall time of ``Simulation.step(record=False)`` for n robots on the sinusoid scenario."""
-    # the core step (``bench_avoidance`` times it with avoidance), the sinusoid's shape as commanded at every N
+    # the core step (``bench_avoidance`` times it with avoidance), the sinusoid's shape as commanded
+    # at every N
     changes = {"robots": n, "duration": 1e6, "backend": backend}
     changes |= {"avoidance.enabled": False, "avoidance.packing_bound": False}
     sc = load_scenario("sinusoid").override(changes, "bench")
@@ -128,7 +129,9 @@ def bench_camera(
     assert isinstance(est, CameraEstimator)
     rng = np.random.default_rng([seed, 7])
     pose = initial_poses(sc, rng)
-    pose[:, 1] *= np.sqrt(sc.trajectory.s2 / sc.trajectory.s1)  # the trajectory's shape, so theta is defined
+    traj = sc.trajectory
+    assert isinstance(traj, SinusoidSection)  # the sinusoid scenario's trajectory
+    pose[:, 1] *= np.sqrt(traj.s2 / traj.s1)  # the trajectory's shape, so theta is defined
     heading = np.column_stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])])
     q = pose[:, :2] + robot.offset * heading
     a0 = abstract_state(q)
@@ -203,6 +206,7 @@ def bench_avoidance(
         cpu += time.process_time() - c0
         steps += 1
         av = sim.last_avoidance
+        assert av is not None  # the crowd scenario has avoidance on
         acted += int(np.count_nonzero(np.any(av.u_hat != 0, axis=1)))
         triads += int(av.lam.size)
         pairs += int(np.count_nonzero(av.danger))

@@ -24,7 +24,7 @@ def convergence_time(result: RunResult, tol: float = 0.01) -> float:
     err = np.array(
         [
             np.linalg.norm(x[:2] - y[:2]) + np.linalg.norm(to_covariance(x)[1] - to_covariance(y)[1])
-            for x, y in zip(a, d)
+            for x, y in zip(a, d, strict=True)
         ]
     )
     late = np.flatnonzero(err > tol)

@@ -107,7 +107,7 @@ def build_altitude_policy(scenario: Scenario) -> AltitudePolicy | None:
 
 
 def build_agent(scenario: Scenario, estimator: Estimator | None = None) -> AerialAgent:
-    """The aerial robot: trajectory, Eq. 20 controller, estimator, altitude policy, flight law, shape bound."""
+    """The aerial robot: trajectory, Eq. 20 controller, estimator, altitude policy, flight, shape bound."""
     robot = scenario.robot
     return AerialAgent(
         trajectory=build_trajectory(scenario),

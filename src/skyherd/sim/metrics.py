@@ -54,6 +54,7 @@ def mse(
 
 def nearest_neighbour_distances(q: NDArray[np.float64]) -> NDArray[np.float64]:
     """Each reference point's distance to its nearest other reference point (N,)."""
+    dist: NDArray[np.float64]
     dist, _ = cKDTree(q).query(q, k=2)
     return dist[:, 1]
 

@@ -192,7 +192,7 @@ class RecordStats:
 
     def save(self, path: Path) -> None:
         """``path`` (.npz: the series) and the counters beside it as JSON (``path`` with suffix .json)."""
-        np.savez_compressed(path, **self.series)
+        write_npz(self.series, path)
         counters = {"acted": self.acted, "triads": self.triads, "residual": self.residual}
         path.with_suffix(".json").write_text(json.dumps({**counters, "residual_rel": self.residual_rel}))
 
@@ -359,9 +359,10 @@ def summarize(
     )
 
 
-def write_npz(arrays: Mapping[str, Array], path: Path) -> Path:
-    """trajectory.npz (module docstring)."""
-    np.savez_compressed(path, **arrays)
+def write_npz(arrays: Mapping[str, NDArray[Any]], path: Path) -> Path:
+    """Arrays by name, compressed: trajectory.npz (module docstring), transport.npz, the world's record."""
+    # numpy's stub types **kwds as if a key could be ``allow_pickle``; every key here is an array's name
+    np.savez_compressed(path, **arrays)  # type: ignore[arg-type]
     return path
 
 

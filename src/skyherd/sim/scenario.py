@@ -10,6 +10,7 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import fields
 from importlib import resources
+from itertools import pairwise
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -92,7 +93,7 @@ class WaypointsSection(_Strict):
         return pts
 
     def build(self) -> Trajectory:
-        return Waypoints(points=tuple(tuple(p) for p in self.points), hold=self.hold)
+        return Waypoints(points=tuple(self.points), hold=self.hold)
 
 
 class KeyframesSection(_Strict):
@@ -113,7 +114,7 @@ class KeyframesSection(_Strict):
         for i, k in enumerate(keys):
             _check_shape((k[4], k[5]), f"key {i}: s1, s2 (the 5th and 6th numbers)")
         times = [k[0] for k in keys]
-        if any(b <= a for a, b in zip(times, times[1:])):
+        if any(b <= a for a, b in pairwise(times)):
             raise ValueError(f"key times must increase, got {times}")
         return keys
 
@@ -124,7 +125,7 @@ class KeyframesSection(_Strict):
 
 
 class AvoidanceSection(_Strict):
-    """Collision avoidance in the null space of d phi (``skyherd.abstraction.nullspace``); delta is top-level."""
+    """Collision avoidance in the null space of d phi (``abstraction.nullspace``); delta is top-level."""
 
     enabled: bool = True
     method: Literal["triads", "repulsion"] = "triads"
@@ -204,7 +205,8 @@ class Scenario(_Strict):
     def _enough_robots(cls, n: int) -> int:
         if n < 3:
             raise ValueError(
-                f"at least 3 robots are needed, got {n}: fewer always lie on a line, and the ellipse needs width"
+                f"at least 3 robots are needed, got {n}: fewer always lie on a line, and the ellipse "
+                "needs width"
             )
         return n
 
@@ -253,7 +255,7 @@ class Scenario(_Strict):
 
     @property
     def steps(self) -> int:
-        return int(round(self.duration / self.dt))
+        return round(self.duration / self.dt)
 
     def override(self, changes: Mapping[str, Any], source: str = "options") -> Scenario:
         """A copy with fields replaced, validated again: the one way every command, trial and test changes a
@@ -280,7 +282,7 @@ class Scenario(_Strict):
 def builtin_names() -> tuple[str, ...]:
     return tuple(
         sorted(
-            p.stem
+            Path(p.name).stem
             for p in resources.files("skyherd").joinpath("scenarios").iterdir()
             if p.name.endswith(".toml")
         )
@@ -324,7 +326,8 @@ def load_scenario(spec: str | Path) -> Scenario:
         source = str(path)
     else:
         raise ScenarioError(
-            f"no scenario {str(spec)!r}: not a file, and not one of the built-ins ({', '.join(builtin_names())})"
+            f"no scenario {str(spec)!r}: not a file, and not one of the built-ins "
+            f"({', '.join(builtin_names())})"
         )
     try:
         data = tomllib.loads(text)
