@@ -31,7 +31,7 @@ def _fingerprint() -> str:
 
 def ensure_environment() -> None:
     """Create .venv and install skyherd with every optional dependency, unless already done."""
-    if sys.version_info < (3, 11):
+    if sys.version_info < (3, 11):  # noqa: UP036  (dev.py runs on whatever Python starts it, before .venv)
         sys.exit(f"skyherd needs Python >= 3.11; this is {sys.version.split()[0]}")
     if STAMP.exists() and STAMP.read_text() == _fingerprint() and PYTHON.exists():
         return
@@ -40,8 +40,8 @@ def ensure_environment() -> None:
         venv.EnvBuilder(with_pip=True).create(VENV)
     print("installing skyherd and its dependencies (once)", flush=True)
     pip = [str(PYTHON), "-m", "pip", "--disable-pip-version-check", "--quiet"]
-    subprocess.run(pip + ["install", "--upgrade", "pip>=23.1"], check=True)
-    subprocess.run(pip + ["install", "-e", f"{ROOT}[all]"], check=True)
+    subprocess.run([*pip, "install", "--upgrade", "pip>=23.1"], check=True)
+    subprocess.run([*pip, "install", "-e", f"{ROOT}[all]"], check=True)
     STAMP.write_text(_fingerprint())
 
 
@@ -61,7 +61,7 @@ def run_checks() -> list[str]:
     for name, args in CHECKS:
         print(f"check: {name}", flush=True)
         quiet = name == "import layers"
-        res = subprocess.run([str(PYTHON), *args], cwd=ROOT, capture_output=quiet, text=True)
+        res = subprocess.run([str(PYTHON), *args], cwd=ROOT, capture_output=quiet, text=True, check=False)
         if res.returncode != 0:
             if quiet:
                 print(res.stdout[-4000:], res.stderr[-2000:], sep="\n")
@@ -88,7 +88,7 @@ def main(argv: list[str]) -> int:
         cmd = [str(PYTHON), "-m", "pytest", *rest]
     else:
         cmd = [str(BIN / "skyherd"), *rest]
-    return subprocess.run(cmd, cwd=ROOT).returncode
+    return subprocess.run(cmd, cwd=ROOT, check=False).returncode
 
 
 if __name__ == "__main__":

@@ -142,7 +142,7 @@ def test_the_pair_of_a_triad_separates_eq18() -> None:
     for seed in range(8):
         q = packed_team(seed)
         res = avoidance_from_pairs(q, near_pairs(q, CFG), CFG)
-        for (i, j, k), lam in zip(res.triads, res.lam):
+        for (i, j, k), lam in zip(res.triads, res.lam, strict=True):
             u = np.zeros_like(q)
             u[i], u[j], u[k] = lam * (q[j] - q[k]), lam * (q[k] - q[i]), lam * (q[i] - q[j])
             assert (u[i] - u[j]) @ (q[i] - q[j]) > 0
@@ -231,7 +231,7 @@ def test_the_neighbour_sensor_is_exact_while_robots_move() -> None:
         got = {tuple(p) for p in sensor.pairs(q)}
         want = {tuple(sorted(p)) for p in cKDTree(q).query_pairs(CFG.danger * (1 - 1e-12))}
         d = np.linalg.norm(q[:, None] - q[None], axis=2)
-        brute = {(a, b) for a, b in zip(*np.nonzero(d < CFG.danger)) if a < b}
+        brute = {(a, b) for a, b in zip(*np.nonzero(d < CFG.danger), strict=True) if a < b}
         assert got == brute and want <= got
         q = q + rng.normal(0, 0.01, q.shape)
     assert 1 < sensor.rebuilds < 30
@@ -259,7 +259,7 @@ def test_the_packing_bound() -> None:
 
 def test_keyframes_ease_between_keys_with_their_derivative() -> None:
     kf = Keyframes(((0.0, 0, 0, 0, 1.0, 1.0), (10.0, 1, 2, np.pi, 2.0, 0.5)))
-    a0, d0 = kf(0.0)
+    _a0, d0 = kf(0.0)
     a1, d1 = kf(10.0)
     np.testing.assert_allclose(a1, [1, 2, np.pi, 2.0, 0.5])
     assert not np.any(d0) and not np.any(d1)
@@ -283,7 +283,7 @@ def test_the_third_search_finds_exactly_the_free_robots_within_rho(seed: int, nf
         np.round(rng.uniform(-3, 3, (nm, 2)) / 0.45) * 0.45 if seed % 3 == 0 else rng.uniform(-3, 3, (nm, 2))
     )
     a_of, k_of = _free_within(free[:, 0], free[:, 1], mids[:, 0], mids[:, 1], rho)
-    got = set(zip(a_of.tolist(), k_of.tolist()))
+    got = set(zip(a_of.tolist(), k_of.tolist(), strict=True))
     want = {
         (a, k)
         for a in range(nm)

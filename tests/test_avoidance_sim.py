@@ -169,7 +169,7 @@ def test_the_simulator_applies_the_team_rule_at_the_pre_step_positions() -> None
     res = Simulation(sc, record_every=5).run()
     cfg = sc.avoidance_config()
     acted = 0
-    for q, uh in zip(res.arrays["q"], res.arrays["u_hat"]):
+    for q, uh in zip(res.arrays["q"], res.arrays["u_hat"], strict=True):
         np.testing.assert_allclose(uh, team_avoidance(q, cfg), rtol=1e-12, atol=1e-15)
         acted += int(np.any(uh))
     assert acted > 0
@@ -191,10 +191,10 @@ def test_a_scenario_with_too_short_a_sensing_radius_is_refused_by_name() -> None
 
     data = load_scenario("crowd").model_dump()
     data["avoidance"]["sensing_radius"] = 1.0
-    with pytest.raises(ScenarioError, match="avoidance.sensing_radius"):
+    with pytest.raises(ScenarioError, match=r"avoidance\.sensing_radius"):
         parse_scenario(data, "bad.toml")
     data["avoidance"].update(sensing_radius=None, method="magic")
-    with pytest.raises(ScenarioError, match="avoidance.method"):
+    with pytest.raises(ScenarioError, match=r"avoidance\.method"):
         parse_scenario(data, "bad.toml")
 
 

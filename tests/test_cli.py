@@ -118,7 +118,10 @@ def test_robots_option_is_validated(tmp_path: Path) -> None:
 def test_console_script_reports_errors_without_traceback(tmp_path: Path) -> None:
     """The installed entry point itself, in a fresh process."""
     proc = subprocess.run(
-        [sys.executable, "-m", "skyherd", "run", write(tmp_path, BAD[5][0])], capture_output=True, text=True
+        [sys.executable, "-m", "skyherd", "run", write(tmp_path, BAD[5][0])],
+        capture_output=True,
+        text=True,
+        check=False,
     )
     assert proc.returncode == 2
     assert "robot.v_min" in proc.stderr and "Traceback" not in proc.stderr

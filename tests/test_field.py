@@ -57,8 +57,8 @@ def test_field_is_bounded_through_a_circle() -> None:
     norms = []
     for gap in [1e-1, 1e-4, 1e-8, 1e-12, 0.0]:
         a = np.array([0.0, 0.0, 0.3, 1.0 + gap, 1.0])
-        mu_dot, mat = field_matrix(a, a_dot)
-        mu_dot2, mat2 = lyapunov_field_matrix(a, a_dot)
+        _mu_dot, mat = field_matrix(a, a_dot)
+        _mu_dot2, mat2 = lyapunov_field_matrix(a, a_dot)
         assert np.all(np.isfinite(mat)) and np.all(np.isfinite(mat2))
         np.testing.assert_allclose(mat, mat2, atol=1e-12)
         norms.append(np.abs(d @ mat.T).max())

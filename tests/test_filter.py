@@ -31,7 +31,7 @@ def crossing(seconds: float = 20.0, noise: float = 0.01, seed: int = 0):
 
 
 def run(filt: EllipseFilter, t, meas):
-    return np.array([filt.update(ti, m) for ti, m in zip(t, meas)])
+    return np.array([filt.update(ti, m) for ti, m in zip(t, meas, strict=True)])
 
 
 def test_raw_measurements_flip_at_the_crossing():
@@ -102,7 +102,7 @@ def test_before_and_between_measurements():
         np.testing.assert_allclose(f.update(0.02 * k, a if k % 3 == 0 else None), a, atol=1e-12)
 
 
-@pytest.mark.parametrize("kw, words", [(dict(tau=0.0), "tau"), (dict(kind="kalman"), "kind")])
+@pytest.mark.parametrize("kw, words", [({"tau": 0.0}, "tau"), ({"kind": "kalman"}, "kind")])
 def test_bad_filter_config(kw, words):
     with pytest.raises(SkyherdError, match=words):
         FilterConfig(**kw)

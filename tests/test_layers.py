@@ -33,6 +33,7 @@ def _lint(src: Path, tmp_path: Path) -> subprocess.CompletedProcess[str]:
         env=env,
         cwd=tmp_path,
         timeout=120,
+        check=False,
     )
 
 

@@ -194,7 +194,7 @@ def test_keys_and_config_reject_bad_input():
 def _pose(t: float) -> Pose:
     return Pose(
         stamp=t,
-        step=int(round(t / 0.02)),
+        step=round(t / 0.02),
         robot=0,
         q=np.array([0.3, -0.2]),
         heading=np.array([np.cos(0.4), np.sin(0.4)]),

@@ -13,7 +13,7 @@ import skyherd.world.physics  # noqa: F401  (chooses MUJOCO_GL before MuJoCo is 
 
 try:
     import mujoco
-except Exception as err:  # ImportError, or an OpenGL backend named by MUJOCO_GL that is missing
+except Exception as err:  # noqa: BLE001  ImportError, or an OpenGL backend named by MUJOCO_GL that is missing
     pytest.skip(
         f"MuJoCo is not importable here: {err!r} (the mujoco backend needs skyherd[physics])",
         allow_module_level=True,
@@ -38,7 +38,7 @@ REL_TOL = 0.01
 
 def _drive(world: MujocoWorld, left: float, right: float, seconds: float) -> None:
     n = world.n
-    for _ in range(int(round(seconds / DT))):
+    for _ in range(round(seconds / DT)):
         world.step(np.full(n, left), np.full(n, right), DT)
 
 
@@ -109,7 +109,7 @@ def test_model_builder_rejects_bad_poses() -> None:
 
 def test_a_body_that_outgrows_the_controllers_disc_is_rejected() -> None:
     small = DiffDrive(radius=0.1)  # the default chassis reaches 0.149 m from the axle
-    with pytest.raises(ModelError, match="robot.radius"):
+    with pytest.raises(ModelError, match=r"robot\.radius"):
         team_mjcf([[0.0, 0.0, 0.0]], small)
 
 
@@ -124,7 +124,7 @@ def test_scenario_reports_an_impossible_body_by_field() -> None:
     with pytest.raises(ScenarioError, match="whole number of physics steps"):
         parse_scenario(data, "test")
     data["physics"]["timestep"] = -1.0
-    with pytest.raises(ScenarioError, match="physics.timestep"):
+    with pytest.raises(ScenarioError, match=r"physics\.timestep"):
         parse_scenario(data, "test")
     # the kinematic backend does not care about the body
     data["backend"] = "kinematic"
@@ -140,7 +140,7 @@ def test_divergence_is_caught_not_hidden() -> None:
         world.step(np.zeros(3), np.zeros(3), DT)
     world = MujocoWorld([[0.0, 0.0, 0.0]], SCARAB)
     world.data.qvel[4] = 40.0  # a violent pitch: the robot flips
-    with pytest.raises(PhysicsError, match="tipped over|left the floor"):
+    with pytest.raises(PhysicsError, match=r"tipped over|left the floor"):
         _drive(world, 0.0, 0.0, 0.5)
     with pytest.raises(PhysicsError, match="non-finite wheel speeds"):
         MujocoWorld([[0.0, 0.0, 0.0]], SCARAB).step(np.array([np.inf]), np.array([0.0]), DT)
@@ -207,7 +207,8 @@ def _short(name: str, backend: str, duration: float, **extra) -> Simulation:
 
 
 def test_sinusoid_on_physics_stays_stable_and_apart(tmp_path) -> None:
-    """25 SCARABs, the paper's sinusoid, 12 s: finite, upright, on the floor, no contact, close to kinematic."""
+    """25 SCARABs, the paper's sinusoid, 12 s: finite, upright, on the floor, no contact, close to
+    kinematic."""
     sim = _short("sinusoid", "mujoco", 12.0)
     result = sim.run()
     world = sim.world

@@ -9,7 +9,7 @@ import skyherd.world.physics  # noqa: F401  (chooses MUJOCO_GL before MuJoCo is 
 
 try:
     import mujoco  # noqa: F401
-except Exception as err:  # ImportError, or an OpenGL backend named by MUJOCO_GL that is missing
+except Exception as err:  # noqa: BLE001  ImportError, or an OpenGL backend named by MUJOCO_GL that is missing
     pytest.skip(
         f"MuJoCo is not importable here: {err!r} (the mujoco backend needs skyherd[physics])",
         allow_module_level=True,

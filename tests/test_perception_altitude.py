@@ -28,7 +28,7 @@ H = 0.222
 def test_fitted_altitude_just_holds_the_ellipse(a, yaw):
     cam = CameraConfig(fx=220.0, fy=200.0)
     cfg = AltitudeConfig(margin=0.0, border=0)
-    cam_xy = a[:2] + [0.3, -0.2]  # the aerial robot lags the team
+    cam_xy = a[:2] + np.array([0.3, -0.2])  # the aerial robot lags the team
     z = fit_altitude(a, cam, cfg, H, cam_xy, yaw)
     ring = ellipse_points(a, cfg.extent_sigmas, 720)
     pts = np.column_stack([ring, np.full(len(ring), H)])

@@ -93,14 +93,14 @@ def test_rays_that_miss_the_plane_are_reported():
 @pytest.mark.parametrize(
     "kwargs, words",
     [
-        (dict(fx=0.0), "fx"),
-        (dict(fy=-3.0), "fy"),
-        (dict(fx=float("nan")), "fx"),
-        (dict(cx=700.0), "cx"),
-        (dict(cy=-5.0), "cy"),
-        (dict(width=8), "too small"),
-        (dict(width=640.5), "whole pixels"),
-        (dict(mount_rpy=(np.radians(70), 0.0, 0.0)), "tilts 70 degrees"),
+        ({"fx": 0.0}, "fx"),
+        ({"fy": -3.0}, "fy"),
+        ({"fx": float("nan")}, "fx"),
+        ({"cx": 700.0}, "cx"),
+        ({"cy": -5.0}, "cy"),
+        ({"width": 8}, "too small"),
+        ({"width": 640.5}, "whole pixels"),
+        ({"mount_rpy": (np.radians(70), 0.0, 0.0)}, "tilts 70 degrees"),
     ],
 )
 def test_bad_camera_parameters_rejected(kwargs, words):
@@ -117,11 +117,11 @@ def test_bad_camera_parameters_in_a_scenario_name_the_field():
     assert "bad.toml: perception.camera" in msg and "principal point outside the image" in msg
     data = load_scenario("waypoints").model_dump()
     data["perception"]["camera"]["fx"] = 0
-    with pytest.raises(ScenarioError, match="perception.camera.fx"):
+    with pytest.raises(ScenarioError, match=r"perception\.camera\.fx"):
         parse_scenario(data, "bad.toml")
     data = load_scenario("waypoints").model_dump()
     data["perception"]["sensor"]["threshold"] = 250.0
-    with pytest.raises(ScenarioError, match="perception.sensor.*threshold"):
+    with pytest.raises(ScenarioError, match=r"perception\.sensor.*threshold"):
         parse_scenario(data, "bad.toml")
 
 

@@ -80,7 +80,7 @@ def test_scenario_estimator_field_is_checked():
         parse_scenario(data, "s.toml")
     data = load_scenario("waypoints").model_dump()
     data["perception"]["tracker"]["dropout"] = 1.5
-    with pytest.raises(ScenarioError, match="perception.tracker.dropout"):
+    with pytest.raises(ScenarioError, match=r"perception\.tracker\.dropout"):
         parse_scenario(data, "s.toml")
 
 

@@ -30,6 +30,7 @@ from skyherd.runtime.faults import JUNK, parse_fault  # noqa: E402
 from skyherd.runtime.launch import LaunchOptions, launch, listening_ports  # noqa: E402
 from skyherd.runtime.robot import RobotNode, RobotOptions  # noqa: E402
 from skyherd.sim.compose import ground_config  # noqa: E402
+from skyherd.sim.artifacts import write_run  # noqa: E402
 from skyherd.sim.simulator import Simulation  # noqa: E402
 from skyherd.transport import cdr  # noqa: E402
 from skyherd.transport.broadcast import Broadcast  # noqa: E402
@@ -45,6 +46,9 @@ from skyherd.transport.zenoh_bus import (  # noqa: E402
     loopback,
     open_session,
 )
+
+pytestmark = pytest.mark.slow
+"""Every test here starts the multi-process runtime (Zenoh peers on loopback)."""
 
 ONE_POINT = """
 name = "onepoint"
@@ -141,6 +145,32 @@ def test_launch_gives_the_in_process_run_and_leaves_nothing(tmp_path):
     assert (
         json.loads((tmp_path / "run" / "summary.json").read_text())["runtime"]["bytes_per_broadcast"] == 104
     )
+
+
+@pytest.mark.parametrize("backend", ["kinematic", "mujoco"])
+def test_a_launch_summary_has_every_key_of_a_run(tmp_path, backend):
+    """summary.json of a launch is a superset of a run's, for both worlds, and the shared figures agree."""
+    sc = resolve_scenario("waypoints", duration=2.0).override({"backend": backend})
+    ran = Simulation(sc).run()
+    write_run(ran, tmp_path / "in-process", figures=False)
+    opts = LaunchOptions(clock=ClockConfig("sim", 2.0))
+    out = tmp_path / "launched"
+    try:
+        launch(sc, out, opts, figures=False)
+    finally:
+        for pid in _processes_mentioning(str(out)):
+            os.kill(pid, signal.SIGKILL)
+    run_keys = json.loads((tmp_path / "in-process" / "summary.json").read_text())
+    launch_keys = json.loads((out / "summary.json").read_text())
+    assert set(run_keys) <= set(launch_keys), set(run_keys) - set(launch_keys)
+    assert set(launch_keys) - set(run_keys) == {"runtime", "faults"}
+    for key in ("backend", "contacts", "contact_pairs", "collisions", "shape_raised_steps", "admissible_min"):
+        assert launch_keys[key] == run_keys[key], key
+    assert launch_keys["avoidance"]["enabled"] == run_keys["avoidance"]["enabled"] is True
+    assert launch_keys["avoidance"]["acted_fraction"] == run_keys["avoidance"]["acted_fraction"]
+    assert set(launch_keys["estimation"]) == set(run_keys["estimation"])
+    if backend == "mujoco":
+        assert launch_keys["contacts"] == 0
 
 
 def test_wall_clock_measures_publish_to_command_latency(tmp_path):

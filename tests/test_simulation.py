@@ -98,7 +98,7 @@ def sinusoid_run(tmp_path_factory):
 
 
 def test_artifacts_are_written(sinusoid_run) -> None:
-    res, out = sinusoid_run
+    _res, out = sinusoid_run
     import json
 
     for name in ("trajectory.npz", "summary.json", "team.png", "squared_error.png", "aerial_3d.png"):

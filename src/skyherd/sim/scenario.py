@@ -48,18 +48,18 @@ class StartConfig(_Strict):
     def _poses(self) -> StartConfig:
         if self.kind == "poses":
             if not self.poses:
-                raise ValueError("kind = 'poses' needs a list `poses` of [x, y, heading] rows")
+                raise ScenarioError("kind = 'poses' needs a list `poses` of [x, y, heading] rows")
             bad = [i for i, p in enumerate(self.poses) if not all(math.isfinite(v) for v in p)]
             if bad:
-                raise ValueError(f"poses of robots {bad} are not finite numbers (NaN or infinite)")
+                raise ScenarioError(f"poses of robots {bad} are not finite numbers (NaN or infinite)")
         elif self.poses is not None:
-            raise ValueError(f"`poses` is only read with kind = 'poses' (kind is {self.kind!r})")
+            raise ScenarioError(f"`poses` is only read with kind = 'poses' (kind is {self.kind!r})")
         return self
 
 
 def _check_shape(values: tuple[float, float], where: str) -> None:
     if min(values) <= 0:
-        raise ValueError(f"{where} must be positive (got s1 = {values[0]}, s2 = {values[1]})")
+        raise ScenarioError(f"{where} must be positive (got s1 = {values[0]}, s2 = {values[1]})")
 
 
 class SinusoidSection(_Strict):
@@ -115,7 +115,7 @@ class KeyframesSection(_Strict):
             _check_shape((k[4], k[5]), f"key {i}: s1, s2 (the 5th and 6th numbers)")
         times = [k[0] for k in keys]
         if any(b <= a for a, b in pairwise(times)):
-            raise ValueError(f"key times must increase, got {times}")
+            raise ScenarioError(f"key times must increase, got {times}")
         return keys
 
     def build(self, unit: float = 1.0) -> Trajectory:
@@ -181,7 +181,7 @@ class Scenario(_Strict):
     def _physical_body(self) -> Scenario:
         """With the mujoco backend, the SCARAB body must be buildable and dt a whole number of timesteps."""
         if self.physics.render_camera and (self.backend != "mujoco" or self.estimator != "camera"):
-            raise ValueError(
+            raise ScenarioError(
                 "physics.render_camera renders the camera estimator's frames in MuJoCo: it needs "
                 f'backend = "mujoco" and estimator = "camera" (got {self.backend!r}, '
                 f"{self.estimator!r})"
@@ -191,10 +191,10 @@ class Scenario(_Strict):
         try:
             self.physics.validate(self.robot)
         except ScenarioError as err:
-            raise ValueError(str(err)) from None
+            raise ScenarioError(str(err)) from None
         k = self.dt / self.physics.timestep
         if abs(k - round(k)) > 1e-6 * max(k, 1.0) or round(k) < 1:
-            raise ValueError(
+            raise ScenarioError(
                 f"physics.timestep ({self.physics.timestep} s) must divide dt ({self.dt} s) "
                 "into a whole number of physics steps"
             )
@@ -204,7 +204,7 @@ class Scenario(_Strict):
     @classmethod
     def _enough_robots(cls, n: int) -> int:
         if n < 3:
-            raise ValueError(
+            raise ScenarioError(
                 f"at least 3 robots are needed, got {n}: fewer always lie on a line, and the ellipse "
                 "needs width"
             )
@@ -216,15 +216,15 @@ class Scenario(_Strict):
         try:
             self.avoidance_config()
         except ScenarioError as err:
-            raise ValueError(str(err)) from None
+            raise ScenarioError(str(err)) from None
         return self
 
     @model_validator(mode="after")
     def _steps(self) -> Scenario:
         if self.dt > self.duration:
-            raise ValueError(f"dt ({self.dt}) is longer than the run ({self.duration})")
+            raise ScenarioError(f"dt ({self.dt}) is longer than the run ({self.duration})")
         if self.start.kind == "poses" and len(self.start.poses or []) != self.robots:
-            raise ValueError(
+            raise ScenarioError(
                 f"start.poses lists {len(self.start.poses or [])} robots but robots = {self.robots}"
             )
         return self

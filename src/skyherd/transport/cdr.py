@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import struct
 
-from skyherd.errors import MessageError
+from skyherd.errors import ConfigurationError, MessageError
 
 CDR_LE = b"\x00\x01\x00\x00"
 TWIST_TYPE = "geometry_msgs::msg::dds_::Twist_"
@@ -62,7 +62,7 @@ def ros_topic_key(
 ) -> str:
     """rmw_zenoh's key expression of a topic: ``0/ns/cmd_vel/geometry_msgs::msg::dds_::Twist_/RIHS01_...``."""
     if not topic.startswith("/"):
-        raise ValueError(f"a ROS 2 topic name is fully qualified (starts with '/'), got {topic!r}")
+        raise ConfigurationError(f"a ROS 2 topic name is fully qualified (starts with '/'), got {topic!r}")
     return f"{domain_id}/{topic.strip('/')}/{type_name}/{type_hash}"
 
 

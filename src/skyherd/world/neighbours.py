@@ -12,6 +12,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from skyherd.errors import ConfigurationError
+
 Array = NDArray[np.float64]
 
 
@@ -20,7 +22,7 @@ class NeighbourSensor:
 
     def __init__(self, radius: float, skin: float = 0.1) -> None:
         if not radius > 0 or not skin >= 0:
-            raise ValueError(f"radius must be positive and skin non-negative, got {radius}, {skin}")
+            raise ConfigurationError(f"radius must be positive and skin non-negative, got {radius}, {skin}")
         self.radius = float(radius)
         self.skin = float(skin)
         self._ref: Array | None = None

@@ -15,7 +15,7 @@ from skyherd.aerial.perception.filter import FilterConfig
 from skyherd.aerial.perception.markers import MarkerConfig, SensorConfig
 from skyherd.aerial.perception.pose import PoseErrorConfig
 from skyherd.aerial.perception.tracker import TrackerConfig
-from skyherd.errors import SkyherdError
+from skyherd.errors import ScenarioError, SkyherdError
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
@@ -32,7 +32,7 @@ def _checked(build: Callable[[], T]) -> T:
     try:
         return build()
     except SkyherdError as err:
-        raise ValueError(str(err)) from None
+        raise ScenarioError(str(err)) from None
 
 
 class TrackerSection(_Strict):
