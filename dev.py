@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 import subprocess
 import sys
 import venv
@@ -55,6 +56,28 @@ CHECKS = (
 declared in pyproject.toml, in that order; each prints only what is wrong."""
 
 
+SYSTEM_PACKAGES = {
+    # what a test needs that pip cannot install: a library to look for, and the Debian packages that bring it
+    "libEGL.so.1": ("libegl1", "libegl-mesa0", "libgl1-mesa-dri"),  # MuJoCo's offscreen camera rendering
+}
+
+
+def ensure_system_packages() -> None:
+    """Install the Debian packages the tests need when their libraries are missing (as root, with apt-get)."""
+    listed = subprocess.run(["ldconfig", "-p"], capture_output=True, text=True, check=False).stdout
+    missing = [pkgs for lib, pkgs in SYSTEM_PACKAGES.items() if lib not in listed]
+    if not missing:
+        return
+    names = sorted({p for pkgs in missing for p in pkgs})
+    if os.geteuid() != 0 or shutil.which("apt-get") is None:
+        print(f"note: the tests need {', '.join(names)} (Debian); install them to run every test", flush=True)
+        return
+    print(f"installing {', '.join(names)} (apt-get, once)", flush=True)
+    env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
+    subprocess.run(["apt-get", "update", "-qq"], check=False, env=env)
+    subprocess.run(["apt-get", "install", "-y", "-qq", *names], check=True, env=env)
+
+
 def run_checks() -> list[str]:
     """Run every check; the names of those that failed."""
     failed = []
@@ -81,6 +104,7 @@ def main(argv: list[str]) -> int:
     if what == "demo":
         cmd = [str(BIN / "skyherd"), "run", "sinusoid", "--out", str(ROOT / "runs" / "sinusoid"), *rest]
     elif what == "test":
+        ensure_system_packages()
         failed = run_checks()
         if failed:
             print(f"checks failed: {', '.join(failed)}", file=sys.stderr)

@@ -29,8 +29,8 @@ from skyherd.runtime.common import StopFlag  # noqa: E402
 from skyherd.runtime.faults import JUNK, parse_fault  # noqa: E402
 from skyherd.runtime.launch import LaunchOptions, launch, listening_ports  # noqa: E402
 from skyherd.runtime.robot import RobotNode, RobotOptions  # noqa: E402
-from skyherd.sim.compose import ground_config  # noqa: E402
 from skyherd.sim.artifacts import write_run  # noqa: E402
+from skyherd.sim.compose import ground_config  # noqa: E402
 from skyherd.sim.simulator import Simulation  # noqa: E402
 from skyherd.transport import cdr  # noqa: E402
 from skyherd.transport.broadcast import Broadcast  # noqa: E402

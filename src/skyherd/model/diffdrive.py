@@ -7,7 +7,7 @@ pydantic from its annotations, so a bad ``[robot]`` value is reported with its f
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Annotated, ClassVar
+from typing import Annotated, Any, ClassVar, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -65,16 +65,24 @@ class DiffDrive:
 SCARAB = DiffDrive()
 
 
+@overload
+def unicycle_to_wheels(v: float, omega: float, wheel_base: float) -> tuple[float, float]: ...
+@overload
 def unicycle_to_wheels(
     v: NDArray[np.float64], omega: NDArray[np.float64], wheel_base: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Left and right wheel speeds (m/s): v -/+ omega b / 2."""
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
+def unicycle_to_wheels(v: Any, omega: Any, wheel_base: float) -> tuple[Any, Any]:
+    """Left and right wheel speeds (m/s): v -/+ omega b / 2 (one robot's floats or stacked arrays)."""
     half = (0.5 * wheel_base) * omega
     return v - half, v + half
 
 
+@overload
+def wheels_to_unicycle(left: float, right: float, wheel_base: float) -> tuple[float, float]: ...
+@overload
 def wheels_to_unicycle(
     left: NDArray[np.float64], right: NDArray[np.float64], wheel_base: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """(v, omega) from the wheel speeds."""
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
+def wheels_to_unicycle(left: Any, right: Any, wheel_base: float) -> tuple[Any, Any]:
+    """(v, omega) from the wheel speeds (one robot's floats or stacked arrays)."""
     return 0.5 * (left + right), (right - left) / wheel_base

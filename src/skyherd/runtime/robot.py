@@ -147,7 +147,7 @@ class RobotNode:
         )
         self.pub.put(msg.to_bytes())
         if self.ros_pub is not None:
-            v, omega = wheels_to_unicycle(np.float64(left), np.float64(right), self.robot.wheel_base)
+            v, omega = wheels_to_unicycle(left, right, self.robot.wheel_base)
             self.ros_pub.put(cdr.encode_twist((float(v), 0.0, 0.0), (0.0, 0.0, float(omega))))
 
     def _handshake(self) -> None:
