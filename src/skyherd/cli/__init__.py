@@ -27,6 +27,6 @@ def cli() -> None:
 
 
 def main() -> None:
-    from skyherd.cli import bench, compare, processes, reproduce, run, stress  # noqa: F401  (registers the commands)
+    from skyherd.cli import bench, compare, export, processes, reproduce, run, stress  # noqa: F401  (registers)
 
     cli()

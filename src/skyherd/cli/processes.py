@@ -82,7 +82,20 @@ def _scenario_options(f: Callable[..., Any]) -> Callable[..., Any]:
             show_default=True,
             help="Lock-step: wall seconds the world waits for a step's answers.",
         ),
-        click.option("--team", default="skyherd", show_default=True, help="First chunk of every Zenoh key."),
+        click.option(
+            "--team",
+            default="skyherd",
+            show_default=True,
+            help="The team's name: first chunk of every Zenoh key, and the ROS 2 namespace.",
+        ),
+        click.option(
+            "--transport",
+            type=click.Choice(["zenoh", "ros2"]),
+            default="zenoh",
+            show_default=True,
+            help="zenoh: skyherd's own messages over Zenoh; ros2: rclpy nodes on stock ROS 2 messages "
+            "(needs skyherd[ros2]; ROS_DOMAIN_ID from the environment).",
+        ),
     ]
     for opt in reversed(opts):
         f = opt(f)
@@ -143,9 +156,26 @@ def _scenario_and_clock(scenario: str, kw: dict[str, Any]) -> tuple[Any, Any]:
     return sc, ClockConfig(kw.pop("clock"), kw.pop("deadline"))
 
 
+def _ros_setup(scenario: str, kw: dict[str, Any]) -> tuple[Any, Any, str]:
+    """The scenario, the clock and the validated ROS 2 namespace (the team's name)."""
+    from skyherd.transport.ros2_topics import check_namespace
+
+    sc, clock = _scenario_and_clock(scenario, kw)
+    return sc, clock, check_namespace(kw.pop("team"))
+
+
+def _run_ros(make: Callable[[Any], Any]) -> int:
+    """Build a ROS 2 node with a stop flag on SIGTERM/SIGINT, run it, always close it."""
+    from skyherd.runtime.common import StopFlag
+    from skyherd.runtime.ros2.nodes import run_ros_node
+
+    return run_ros_node(make(StopFlag().install()))
+
+
 def _setup(scenario: str, kw: dict[str, Any]) -> tuple[Any, Any, Any, Any]:
     from skyherd.transport.zenoh_bus import Keys, ZenohConfig
 
+    kw.pop("transport", None)
     sc, clock = _scenario_and_clock(scenario, kw)
     zcfg = ZenohConfig(
         listen=tuple(kw.pop("listen")), connect=tuple(kw.pop("connect")), config_file=kw.pop("zenoh_config")
@@ -195,6 +225,19 @@ def world(
     """The simulated world and overhead tracker: each robot's pose and neighbours out, wheel speeds in."""
     from skyherd.runtime.world import WorldOptions, run_world
 
+    if kw["transport"] == "ros2":
+        from skyherd.runtime.ros2.nodes import RosWorld, RosWorldOptions
+
+        sc, clock, ns = _ros_setup(scenario, kw)
+        ropts = RosWorldOptions(
+            clock=clock,
+            namespace=ns,
+            stats=stats,
+            sensing_radius=sensing_radius,
+            startup=startup,
+            record=record,
+        )
+        raise SystemExit(_run_ros(lambda stop: RosWorld(sc, ropts, stop)))
     sc, clock, zcfg, keys = _setup(scenario, kw)
     opts = WorldOptions(
         clock=clock,
@@ -220,6 +263,12 @@ def aerial(scenario: str, blackout: str | None, stats: Path | None, **kw: Any) -
     from skyherd.errors import ScenarioError
     from skyherd.runtime.aerial import AerialOptions, run_aerial
 
+    if kw["transport"] == "ros2":
+        from skyherd.runtime.ros2.nodes import RosAerial, RosOptions
+
+        sc, clock, ns = _ros_setup(scenario, kw)
+        ropts = RosOptions(clock=clock, namespace=ns, stats=stats)
+        raise SystemExit(_run_ros(lambda stop: RosAerial(sc, ropts, stop)))
     sc, clock, zcfg, keys = _setup(scenario, kw)
     window = None
     if blackout is not None:
@@ -256,8 +305,22 @@ def aerial(scenario: str, blackout: str | None, stats: Path | None, **kw: Any) -
     show_default=True,
     help="Also publish the command as a ROS 2 geometry_msgs/msg/Twist (CDR, rmw_zenoh key).",
 )
+@click.option(
+    "--twist",
+    "plain_twist",
+    is_flag=True,
+    default=False,
+    help="With --transport ros2: publish cmd_vel as geometry_msgs/msg/Twist instead of TwistStamped.",
+)
 def robot(
-    scenario: str, robot_id: int, timeout: float, drop: float, ros: bool, stats: Path | None, **kw: Any
+    scenario: str,
+    robot_id: int,
+    timeout: float,
+    drop: float,
+    ros: bool,
+    stats: Path | None,
+    plain_twist: bool = False,
+    **kw: Any,
 ) -> None:
     """One ground robot's controller: its law, avoidance and motor mapping, from its own pose and the
     broadcast."""
@@ -268,6 +331,12 @@ def robot(
         raise ScenarioError(f"--drop must be in [0, 1), got {drop:g}")
     if not timeout > 0:
         raise ScenarioError(f"--timeout must be positive, got {timeout:g}")
+    if kw["transport"] == "ros2":
+        from skyherd.runtime.ros2.nodes import RosOptions, RosRobot
+
+        sc, clock, ns = _ros_setup(scenario, kw)
+        ropts = RosOptions(clock=clock, namespace=ns, stats=stats)
+        raise SystemExit(_run_ros(lambda stop: RosRobot(sc, robot_id, ropts, stop, timeout, plain_twist)))
     sc, clock, zcfg, keys = _setup(scenario, kw)
     opts = RobotOptions(robot_id=robot_id, clock=clock, timeout=timeout, drop=drop, ros=ros, stats=stats)
     raise SystemExit(run_robot(sc, opts, zcfg, keys))
@@ -347,6 +416,7 @@ def launch(
         timeout=timeout,
         sensing_radius=sensing_radius,
         team=kw.pop("team"),
+        transport=kw.pop("transport"),
         faults=tuple(parse_fault(f) for f in faults),
         ros=ros,
         startup=startup,

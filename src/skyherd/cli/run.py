@@ -110,6 +110,13 @@ def scenario_from_options(
 )
 @click.option("--figures/--no-figures", default=True, show_default=True, help="Write the PNG figures.")
 @click.option("--animation/--no-animation", default=True, show_default=True, help="Write animation.gif.")
+@click.option(
+    "--mcap",
+    "mcap_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also write the run as an MCAP file of ROS 2 messages (as skyherd export does).",
+)
 def run(
     scenario: str,
     out: Path | None,
@@ -127,6 +134,7 @@ def run(
     render_camera: bool = False,
     no_avoidance: bool = False,
     avoidance_method: str | None = None,
+    mcap_path: Path | None = None,
 ) -> None:
     """Run SCENARIO (a built-in name or a TOML file) and write trajectory.npz, summary.json and figures.
 
@@ -143,6 +151,10 @@ def run(
         f"{scenario} with command-line options",
     )
     out = out or Path("runs") / sc.name
+    if mcap_path is not None:
+        from skyherd.sim.mcap_export import check_export_ready
+
+        check_export_ready()  # before the run, not after it
     sim = Simulation(sc, record_every=record_every)
     with progress_bar(f"{sc.name}: {sc.robots} robots", sc.steps) as advance:
         result = sim.run(progress=advance)
@@ -186,6 +198,15 @@ def run(
             f"sqrt(s1 s2) = {s['admissible_min']:.4g} m^2[/]"
         )
     console.print(f"wrote {len(paths)} files to {out}/: " + ", ".join(p.name for p in paths))
+    if mcap_path is not None:
+        from skyherd.cli.export import SUMMARY_METADATA, write_mcap
+
+        meta = {key: str(s[key]) for key in SUMMARY_METADATA}
+        meta |= {
+            "source": f"skyherd run {scenario}",
+            "wheel_base_source": "the run's scenario (robot.wheel_base)",
+        }
+        write_mcap(result.arrays, mcap_path, wheel_base=result.robot.wheel_base, metadata=meta)
 
 
 @cli.command()

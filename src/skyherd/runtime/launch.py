@@ -23,7 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from skyherd.errors import TransportError
+from skyherd.errors import ScenarioError, TransportError
+from skyherd.transport.ros2_topics import check_namespace
 from skyherd.runtime.clock import ClockConfig
 from skyherd.runtime.common import die_with_parent
 from skyherd.runtime.faults import JUNK, Fault, outcome
@@ -52,6 +53,26 @@ class LaunchOptions:
     team: str = "skyherd"
     startup: float = 180.0
     ros: bool = True
+    transport: str = "zenoh"
+    """``zenoh``: skyherd's messages over Zenoh; ``ros2``: the rclpy nodes on stock ROS 2 messages."""
+
+    def __post_init__(self) -> None:
+        if self.transport not in ("zenoh", "ros2"):
+            raise ScenarioError(f"--transport must be 'zenoh' or 'ros2', got {self.transport!r}")
+        if self.transport == "ros2":
+            check_namespace(self.team)
+        if self.transport == "ros2" and self.faults:
+            raise ScenarioError(
+                "--fault is not yet supported with --transport ros2 (use the Zenoh transport)"
+            )
+
+
+def ros_environment() -> dict[str, str]:
+    """ROS_DOMAIN_ID (the environment's, else one of 1 .. 100 picked from this process's id) and discovery
+    kept to this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, unless set): what every node inherits."""
+    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")}
+    env["ROS_DOMAIN_ID"] = os.environ.get("ROS_DOMAIN_ID") or str(1 + os.getpid() % 100)
+    return env
 
 
 @dataclass
@@ -151,6 +172,8 @@ class Launcher:
             repr(c.deadline),
             "--stats",
             str(self.dir / stats),
+            "--transport",
+            self.opt.transport,
         ]
 
     def _spawn(self, name: str, argv: list[str], port: int) -> Child:
@@ -301,6 +324,8 @@ class Launcher:
         wall0 = time.perf_counter()
         shown = 0
         last_go: float | None = None
+        if self.opt.transport == "ros2":
+            return self._run_ros2(progress, wall0)
         try:  # start-up inside: an interrupt while the team starts still stops every process started so far
             self.start_world()
             self.session = open_session(ZenohConfig(connect=(loopback(self.world_port),)))
@@ -341,6 +366,29 @@ class Launcher:
         finally:
             leftovers = self.shutdown()
         if code == 130:  # the world was stopped before the end: the run was interrupted
+            raise KeyboardInterrupt
+        if code != 0:
+            log = (self.dir / "logs" / "world.log").read_text()[-2000:]
+            raise TransportError(f"the world process failed (exit {code}); its log ends:\n{log}")
+        return {"wall_time": time.perf_counter() - wall0, "leftovers": leftovers}
+
+    def _run_ros2(self, progress: Callable[[int], None] | None, wall0: float) -> dict[str, Any]:
+        """The ROS 2 team: the same processes with ``--transport ros2``, in a ROS domain of their own."""
+        os.environ.update(ros_environment())
+        code = None
+        try:
+            self.start_world()
+            self.start_aerial()
+            for rid in range(self.sc.robots):
+                self.start_robot(rid)
+            while self.children["world"].alive():
+                time.sleep(0.05)
+            code = self.children["world"].reap(10)
+            if progress is not None:
+                progress(self.sc.steps)
+        finally:
+            leftovers = self.shutdown()
+        if code == 130:
             raise KeyboardInterrupt
         if code != 0:
             log = (self.dir / "logs" / "world.log").read_text()[-2000:]
@@ -416,7 +464,8 @@ def build_result(launcher: Launcher, info: dict[str, Any]) -> tuple[RunResult, d
     rejected = {name: s.get("rejected_total", 0) for name, s in stats.items()}
     lat_ms = latency * 1e3
     transport = {
-        "middleware": "zenoh (peer mode)",
+        "middleware": "zenoh (peer mode)" if opt.transport == "zenoh" else "ros2 (rclpy, rmw_fastrtps_cpp)",
+        "ros_domain_id": int(os.environ["ROS_DOMAIN_ID"]) if opt.transport == "ros2" else None,
         "clock": opt.clock.kind,
         "rate_hz": 1.0 / sc.dt,
         "processes": {
