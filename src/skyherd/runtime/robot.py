@@ -3,7 +3,9 @@
 It hears two things: the aerial robot's broadcast (the same for every robot) and the tracker's report
 of its own pose and its neighbours' positions. From them it runs ``skyherd.ground.law.robot_step``, the
 very function ``skyherd run`` evaluates on the stacked team (a single robot is its (2,) case), with its
-own view of its neighbours for avoidance, and publishes its wheel speeds, also as a ROS 2 ``Twist``.
+own view of its neighbours for avoidance, and publishes its wheel speeds, also as a ROS 2 ``TwistStamped``
+on ``/<team>/robot_<id>/cmd_vel`` the way rmw_zenoh publishes (``skyherd.transport.rmw_zenoh``: data key in
+``ROS_DOMAIN_ID``, attachment on every sample, node and publisher liveliness tokens while it runs).
 When it answers is the robot's half of the step's exchange (``skyherd.runtime.lockstep.RobotTurn``).
 
 Faults it survives: a missed broadcast (it holds the last one and ``robot_step`` extrapolates a along a_dot
@@ -21,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from skyherd.errors import MessageError
 from skyherd.ground.avoidance import SensedNeighbours
 from skyherd.ground.law import GroundCommand, GroundConfig, robot_step
 from skyherd.model.diffdrive import wheels_to_unicycle
@@ -32,6 +35,8 @@ from skyherd.sim.scenario import Scenario
 from skyherd.transport import cdr
 from skyherd.transport.broadcast import Broadcast
 from skyherd.transport.messages import EXTRAPOLATED, LEAVING, ON_BROADCAST, STOPPED, Pose, Wheels
+from skyherd.transport.rmw_zenoh import Qos, RosPublisher, domain_id
+from skyherd.transport.ros2_topics import Topics, base_frame
 from skyherd.transport.zenoh_bus import Counters, Inbox, Keys, ZenohConfig, close_quietly, open_session
 
 
@@ -77,14 +82,29 @@ class RobotNode:
         self.last: Broadcast | None = None
         self.pose: Pose | None = None
         self.dropped = self.computed = self.stopped = self.extrapolated = 0
-        self.session = open_session(zcfg)
+        self.ros_refused = 0
+        """Commands not published on the ROS key because v or omega was not finite."""
         rid = options.robot_id
+        self.frame = base_frame(rid)
+        ros_domain = domain_id() if options.ros else 0  # a bad ROS_DOMAIN_ID fails before any port opens
+        self.session = open_session(zcfg)
         self.pub = self.session.declare_publisher(keys.wheels(rid))
-        self.ros_pub = (
-            self.session.declare_publisher(cdr.ros_topic_key(cdr.cmd_vel_topic(keys.team, rid)))
-            if options.ros
-            else None
-        )
+        self.ros_pub: RosPublisher | None = None
+        if options.ros:
+            try:
+                self.ros_pub = RosPublisher(
+                    self.session,
+                    Topics(keys.team).cmd_vel(rid),
+                    cdr.TWIST_STAMPED_TYPE,
+                    cdr.TWIST_STAMPED_HASH,
+                    namespace=f"/{keys.team}",
+                    node_name=f"robot_{rid}",
+                    domain=ros_domain,
+                    qos=Qos(reliable=True, depth=10),
+                )
+            except Exception:
+                close_quietly(self.pub, self.session)
+                raise
         self.bcast_in = Inbox(
             self.session,
             keys.broadcast,
@@ -148,7 +168,12 @@ class RobotNode:
         self.pub.put(msg.to_bytes())
         if self.ros_pub is not None:
             v, omega = wheels_to_unicycle(left, right, self.robot.wheel_base)
-            self.ros_pub.put(cdr.encode_twist((float(v), 0.0, 0.0), (0.0, 0.0, float(omega))))
+            try:
+                payload = cdr.encode_cmd_vel(pose.stamp, self.frame, float(v), float(omega))
+            except MessageError:
+                self.ros_refused += 1  # NaN / inf: never on the ROS key; the Wheels above are unchanged
+            else:
+                self.ros_pub.put(payload)
 
     def _handshake(self) -> None:
         """Make sure the aerial robot knows this robot's subscription before the world counts it live:
@@ -212,6 +237,8 @@ class RobotNode:
             "stopped": self.stopped,
             "extrapolated": self.extrapolated,
             "broadcasts_dropped": self.dropped,
+            "ros_published": 0 if self.ros_pub is None else self.ros_pub.seq,
+            "ros_refused": self.ros_refused,
             "avoidance": self.ground.avoidance is not None,
             **self.counters.as_dict(),
         }

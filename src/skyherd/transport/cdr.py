@@ -43,6 +43,8 @@ from collections.abc import Iterable
 from typing import NamedTuple
 
 from skyherd.errors import ConfigurationError, MessageError
+from skyherd.transport.rmw_zenoh import data_key
+from skyherd.transport.ros2_topics import Topics
 
 CDR_LE = b"\x00\x01\x00\x00"
 TWIST_TYPE = "geometry_msgs::msg::dds_::Twist_"
@@ -80,7 +82,11 @@ def _twist_body(message: str, linear: Vector3, angular: Vector3) -> bytes:
     lin, ang = tuple(float(x) for x in linear), tuple(float(x) for x in angular)
     _finite(
         message,
-        [(f"{part}.{axis}", v) for part, vec in (("linear", lin), ("angular", ang)) for axis, v in zip("xyz", vec)],
+        [
+            (f"{part}.{axis}", v)
+            for part, vec in (("linear", lin), ("angular", ang))
+            for axis, v in zip("xyz", vec, strict=True)
+        ],
     )
     return _TWIST.pack(*lin, *ang)
 
@@ -119,7 +125,9 @@ def encode_twist_stamped(sec: int, nanosec: int, frame_id: str, linear: Vector3,
     if isinstance(sec, bool) or not isinstance(sec, int) or not _INT32[0] <= sec <= _INT32[1]:
         raise MessageError(f"{what}: header.stamp.sec must be an int32, got {sec!r}")
     if isinstance(nanosec, bool) or not isinstance(nanosec, int) or not 0 <= nanosec < 1_000_000_000:
-        raise MessageError(f"{what}: header.stamp.nanosec must be an integer in 0..999999999, got {nanosec!r}")
+        raise MessageError(
+            f"{what}: header.stamp.nanosec must be an integer in 0..999999999, got {nanosec!r}"
+        )
     if not isinstance(frame_id, str) or "\x00" in frame_id:
         raise MessageError(f"{what}: header.frame_id must be a string without NUL, got {frame_id!r}")
     body = _twist_body(what, linear, angular)
@@ -132,7 +140,9 @@ def decode_twist_stamped(data: bytes) -> TwistStamped:
     """A CDR little-endian ``TwistStamped`` read back (padding bytes are not checked: rclpy leaves junk)."""
     data = bytes(data)
     if len(data) < 4 + _STAMP.size + 1 + _TWIST.size or data[:2] != b"\x00\x01":
-        raise MessageError(f"not a little-endian CDR TwistStamped ({len(data)} bytes, starts {data[:4].hex()})")
+        raise MessageError(
+            f"not a little-endian CDR TwistStamped ({len(data)} bytes, starts {data[:4].hex()})"
+        )
     sec, nanosec, n = _STAMP.unpack_from(data, 4)
     start = 4 + _STAMP.size
     end = start + n
@@ -160,8 +170,6 @@ def ros_topic_key(
 ) -> str:
     """rmw_zenoh's data key of a topic (``rmw_zenoh.data_key``), TwistStamped unless told otherwise:
     ``0/ns/robot_0/cmd_vel/geometry_msgs::msg::dds_::TwistStamped_/RIHS01_5f0f...``."""
-    from skyherd.transport.rmw_zenoh import data_key
-
     if not topic.startswith("/"):
         raise ConfigurationError(f"a ROS 2 topic name is fully qualified (starts with '/'), got {topic!r}")
     return data_key(topic, domain_id, type_name, type_hash)
@@ -169,6 +177,4 @@ def ros_topic_key(
 
 def cmd_vel_topic(team: str, robot: int) -> str:
     """The ROS 2 topic a robot's command goes to: ``/<team>/robot_<id>/cmd_vel`` (checked)."""
-    from skyherd.transport.ros2_topics import Topics
-
     return Topics(team).cmd_vel(robot)

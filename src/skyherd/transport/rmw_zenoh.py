@@ -31,7 +31,7 @@ where a name is *mangled*: every '/' becomes '%', so the root enclave and the ro
 Node and entity ids are one counter per context in rmw_zenoh; a skyherd process has one node (id 0) whose
 publisher is entity 1. ``<qos>`` is rmw_zenoh's compact QoS (``qos_to_keyexpr``)::
 
-    <reliability>:<durability>:<history>,<depth>:<deadline s>,<ns>:<lifespan s>,<ns>:<liveliness>,<lease s>,<ns>
+    <reliability>:<durability>:<history>,<depth>:<deadline s>,<ns>:<lifespan s>,<ns>:<liveliness>,<s>,<ns>
 
 with each number the ``rmw_qos_*`` enum value or count, left *empty* where it equals rmw_zenoh's default
 (reliable, volatile, keep last, depth 42, infinite deadline / lifespan / lease, automatic liveliness):
@@ -136,13 +136,17 @@ def domain_id(environ: Mapping[str, str] | None = None) -> int:
 
 def check_domain_id(value: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= DOMAIN_ID_MAX:
-        raise ConfigurationError(f"ROS_DOMAIN_ID {value!r} is out of range (ROS 2 domain ids are 0..{DOMAIN_ID_MAX})")
+        raise ConfigurationError(
+            f"ROS_DOMAIN_ID {value!r} is out of range (ROS 2 domain ids are 0..{DOMAIN_ID_MAX})"
+        )
     return value
 
 
 def _check_type(type_name: str, type_hash: str) -> None:
     if not _TYPE.match(type_name):
-        raise ConfigurationError(f"{type_name!r} is not a DDS type name like geometry_msgs::msg::dds_::Twist_")
+        raise ConfigurationError(
+            f"{type_name!r} is not a DDS type name like geometry_msgs::msg::dds_::Twist_"
+        )
     if not _HASH.match(type_hash):
         raise ConfigurationError(f"{type_hash!r} is not a type hash RIHS01_<64 hex digits> (REP 2011)")
 
@@ -214,10 +218,8 @@ def node_token_key(
     check_domain_id(domain_id)
     _check_ids(zid, node_id)
     _check_node(namespace, node_name, enclave)
-    return "/".join(
-        (ADMIN_SPACE, str(domain_id), zid, str(node_id), str(node_id), NODE)
-        + (mangle(enclave), mangle(namespace), node_name)
-    )
+    node = (mangle(enclave), mangle(namespace), node_name)
+    return "/".join((ADMIN_SPACE, str(domain_id), zid, str(node_id), str(node_id), NODE, *node))
 
 
 def publisher_token_key(
@@ -243,18 +245,18 @@ def publisher_token_key(
     _check_node(namespace, node_name, enclave)
     check_topic(topic)
     _check_type(type_name, type_hash)
-    return "/".join(
-        (ADMIN_SPACE, str(domain_id), zid, str(node_id), str(entity_id), PUBLISHER)
-        + (mangle(enclave), mangle(namespace), node_name)
-        + (mangle(topic), type_name, type_hash, (qos or Qos()).key())
-    )
+    node = (mangle(enclave), mangle(namespace), node_name)
+    what = (mangle(topic), type_name, type_hash, (qos or Qos()).key())
+    return "/".join((ADMIN_SPACE, str(domain_id), zid, str(node_id), str(entity_id), PUBLISHER, *node, *what))
 
 
 def entity_gid(zid: str, entity_id: int) -> bytes:
     """The 16-byte GID skyherd gives entity ``entity_id`` of session ``zid`` (see the module's docstring:
     blake2b of ``"<zid>/<entity id>"``, where rmw_zenoh hashes the token key with XXH3-128)."""
     _check_ids(zid, entity_id)
-    return hashlib.blake2b(f"{zid}/{entity_id}".encode(), digest_size=GID_SIZE, person=b"skyherd-rmw-gid").digest()
+    return hashlib.blake2b(
+        f"{zid}/{entity_id}".encode(), digest_size=GID_SIZE, person=b"skyherd-rmw-gid"
+    ).digest()
 
 
 def session_zid(session: Any) -> str:

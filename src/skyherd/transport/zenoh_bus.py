@@ -5,21 +5,26 @@ Every process is a Zenoh *peer* (no router). The default configuration stays on 
 The world listens on one port and the aerial robot on another; robots connect to both, the aerial robot
 connects to the world. A robot never talks to another robot (Section IV: no inter-robot messages).
 
-Keys (``<team>`` defaults to ``skyherd``):
+Keys (``<team>`` defaults to ``skyherd``; ``<d>`` is ``ROS_DOMAIN_ID``, 0 by default):
 
-==================================  ==============  =====================================
-key                                  from -> to      payload
-==================================  ==============  =====================================
-``<team>/broadcast``                 aerial -> all   ``Broadcast`` (104 bytes, any N)
-``<team>/aerial/obs``                world -> aerial ``ObservationMsg``
-``<team>/aerial/state``              aerial -> world ``AerialState``
-``<team>/robot/<id>/pose``           world -> robot  ``Pose`` (own pose and neighbours)
-``<team>/robot/<id>/wheels``         robot -> world  ``Wheels``
-``0/<team>/robot_<id>/cmd_vel/...``  robot -> ROS 2  ``geometry_msgs/msg/Twist`` (CDR)
-``<team>/world/status``              world -> any    JSON progress (step, t, live robots)
-``<team>/control/<role>``            launcher -> p.  JSON control (``stop``)
-``<team>/alive/<role>[/<id>]``       liveliness      a process is up while its token exists
-==================================  ==============  =====================================
+=======================================  ===============  ============================================
+key                                      from -> to       payload
+=======================================  ===============  ============================================
+``<team>/broadcast``                     aerial -> all    ``Broadcast`` (104 bytes, any N)
+``<team>/aerial/obs``                    world -> aerial  ``ObservationMsg``
+``<team>/aerial/state``                  aerial -> world  ``AerialState``
+``<team>/robot/<id>/pose``               world -> robot   ``Pose`` (own pose and neighbours)
+``<team>/robot/<id>/wheels``             robot -> world   ``Wheels``
+``<d>/<team>/robot_<id>/cmd_vel/...``    robot -> ROS 2   ``geometry_msgs/msg/TwistStamped`` (CDR) with
+                                                          rmw_zenoh's attachment (``rmw_zenoh``)
+``@ros2_lv/<d>/...``                     liveliness       rmw_zenoh's node and publisher tokens
+``<team>/world/status``                  world -> any     JSON progress (step, t, live robots)
+``<team>/control/<role>``                launcher -> p.   JSON control (``stop``)
+``<team>/alive/<role>[/<id>]``           liveliness       a process is up while its token exists
+=======================================  ===============  ============================================
+
+The team name must be a Zenoh key chunk and a ROS 2 namespace token (letters, digits, '_', not starting
+with a digit): ``Keys`` checks both.
 """
 
 from __future__ import annotations
@@ -32,7 +37,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
-from skyherd.errors import TransportError
+from skyherd.errors import ConfigurationError, TransportError
+from skyherd.transport.ros2_topics import check_namespace
 
 T = TypeVar("T")
 
@@ -107,10 +113,16 @@ class Keys:
     team: str = "skyherd"
 
     def __post_init__(self) -> None:
+        """Zenoh's rule (one key chunk), then ROS 2's: the team is also the namespace of its ROS 2 topics
+        (``/<team>/robot_<id>/cmd_vel``), so ``my-team`` or ``2fleet`` are refused here, up front."""
         if not self.team or any(c in self.team for c in "/*$?#@ "):
             raise TransportError(
                 f"a team name is one key chunk without / * $ ? # @ or spaces, got {self.team!r}"
             )
+        try:
+            check_namespace(self.team)
+        except ConfigurationError as err:
+            raise ConfigurationError(f"team name: {err}") from None
 
     @property
     def broadcast(self) -> str:
