@@ -168,19 +168,43 @@ def test_twist_cdr_matches_the_layout_byte_by_byte():
         cdr.decode_twist(raw[:-1])
     with pytest.raises(MessageError):
         cdr.decode_twist(b"\x00\x07" + raw[2:])
+    for bad in (float("nan"), float("inf"), -float("inf")):
+        with pytest.raises(MessageError, match=r"angular\.z"):
+            cdr.encode_twist((0.25, 0.0, 0.0), (0.0, 0.0, bad))
+
+
+def test_twist_stamped_cdr_matches_the_layout_byte_by_byte():
+    raw = cdr.encode_twist_stamped(3, 5, "robot_3/base_link", (0.25, 0.0, 0.0), (0.0, 0.0, -1.5))
+    assert len(raw) == 84
+    assert raw[:4] == b"\x00\x01\x00\x00"
+    assert raw[4:8] == (3).to_bytes(4, "little") and raw[8:12] == (5).to_bytes(4, "little")
+    assert raw[12:16] == (18).to_bytes(4, "little")  # 17 characters and the NUL
+    assert raw[16:34] == b"robot_3/base_link\x00"
+    assert raw[34:36] == b"\x00\x00"  # 30 bytes after the header: padded to 32 for the float64s
+    assert raw[36:] == struct.pack("<6d", 0.25, 0, 0, 0, 0, -1.5)
+    empty = cdr.encode_twist_stamped(0, 0, "", (0, 0, 0), (0, 0, 0))
+    assert empty[12:24] == b"\x01\x00\x00\x00" + bytes(8) and len(empty) == 4 + 16 + 48  # NUL, 7 pad
+    assert cdr.decode_twist_stamped(raw) == (3, 5, "robot_3/base_link", (0.25, 0.0, 0.0), (0.0, 0.0, -1.5))
+    with pytest.raises(MessageError, match=r"linear\.y"):
+        cdr.encode_twist_stamped(3, 5, "world", (0.0, float("nan"), 0.0), (0.0, 0.0, 0.0))
 
 
 def test_ros_key_expression_is_rmw_zenoh_form():
     key = cdr.ros_topic_key(cdr.cmd_vel_topic("skyherd", 3))
     assert key == (
-        "0/skyherd/robot_3/cmd_vel/geometry_msgs::msg::dds_::Twist_/"
-        "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a"
+        "0/skyherd/robot_3/cmd_vel/geometry_msgs::msg::dds_::TwistStamped_/"
+        "RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64"
     )
-    assert cdr.ros_topic_key("/cmd_vel", domain_id=7).startswith(
+    assert cdr.ros_topic_key("/cmd_vel", domain_id=7, type_name=cdr.TWIST_TYPE, type_hash=cdr.TWIST_HASH) == (
         "7/cmd_vel/geometry_msgs::msg::dds_::Twist_/"
+        "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a"
     )
     with pytest.raises(ValueError):
         cdr.ros_topic_key("cmd_vel")
+    with pytest.raises(ValueError):
+        cdr.ros_topic_key("/cmd_vel", domain_id=233)
+    with pytest.raises(ValueError):
+        cdr.cmd_vel_topic("my-team", 0)
 
 
 def test_keys_and_config_reject_bad_input():

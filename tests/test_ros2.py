@@ -1,4 +1,4 @@
-"""skyherd's ROS 2 nodes against ROS 2 itself (rclpy from the registry's wheels, Fast DDS), on this machine only.
+"""skyherd's ROS 2 nodes against ROS 2 itself (rclpy from the registry's wheels, Fast DDS), on this machine.
 
 The ROS 2 side of these tests is plain rclpy written here, not skyherd code: a lock-stepped "robot base"
 that takes ``cmd_vel`` and integrates unicycles, a "detector" that publishes the anonymous ``PoseArray`` of
@@ -94,7 +94,9 @@ class Bases(Node):
         self.nb_pub = [self.create_publisher(PoseArray, f"/{ns}/robot_{i}/neighbours", 10) for i in range(n)]
         self.cmd: dict[int, tuple[float, float, float]] = {}
         for i in range(n):
-            self.create_subscription(TwistStamped, f"/{ns}/robot_{i}/cmd_vel", lambda m, i=i: self._cmd(i, m), 10)
+            self.create_subscription(
+                TwistStamped, f"/{ns}/robot_{i}/cmd_vel", lambda m, i=i: self._cmd(i, m), 10
+            )
 
     def _cmd(self, i: int, m: TwistStamped) -> None:
         t = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
@@ -231,7 +233,9 @@ def test_plain_rclpy_bases_and_detector_close_the_loop_with_skyherd(tmp_path: Pa
     assert all(c == 0 for c in codes), codes
 
 
-def test_launch_over_ros2_equals_the_in_process_run_and_leaves_nothing(tmp_path: Path, ros_domain: str) -> None:
+def test_launch_over_ros2_equals_the_in_process_run_and_leaves_nothing(
+    tmp_path: Path, ros_domain: str
+) -> None:
     """``skyherd launch sinusoid --robots 8 --transport ros2`` on the simulated clock gives the in-process
     run's MSE to 1e-9, every process is gone afterwards, and the summary has every key of a run's."""
     from click.testing import CliRunner
@@ -243,7 +247,9 @@ def test_launch_over_ros2_equals_the_in_process_run_and_leaves_nothing(tmp_path:
     res = runner.invoke(cli, ["run", *common, "--out", str(tmp_path / "run")], catch_exceptions=False)
     assert res.exit_code == 0, res.output
     res = runner.invoke(
-        cli, ["launch", *common, "--transport", "ros2", "--out", str(tmp_path / "ros")], catch_exceptions=False
+        cli,
+        ["launch", *common, "--transport", "ros2", "--out", str(tmp_path / "ros")],
+        catch_exceptions=False,
     )
     assert res.exit_code == 0, res.output
     a = json.loads((tmp_path / "run" / "summary.json").read_text())

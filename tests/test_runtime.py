@@ -32,7 +32,7 @@ from skyherd.runtime.robot import RobotNode, RobotOptions  # noqa: E402
 from skyherd.sim.artifacts import write_run  # noqa: E402
 from skyherd.sim.compose import ground_config  # noqa: E402
 from skyherd.sim.simulator import Simulation  # noqa: E402
-from skyherd.transport import cdr  # noqa: E402
+from skyherd.transport import cdr, rmw_zenoh  # noqa: E402
 from skyherd.transport.broadcast import Broadcast  # noqa: E402
 from skyherd.transport.messages import STOPPED, Pose, Wheels  # noqa: E402
 from skyherd.transport.zenoh_bus import (  # noqa: E402
@@ -187,9 +187,12 @@ def test_wall_clock_measures_publish_to_command_latency(tmp_path):
     assert rt["bytes_per_broadcast"] == 104
 
 
-def test_one_robot_process_is_ground_command_and_speaks_ros2(tmp_path):
+def test_one_robot_process_is_ground_command_and_speaks_ros2(tmp_path, monkeypatch):
     """A robot node against a stand-in world and aerial robot: its wheels are ``ground_command``'s, its
-    Twist decodes to the same (v, omega), junk on its keys is counted, a stale broadcast stops it."""
+    TwistStamped on rmw_zenoh's key (in ROS_DOMAIN_ID) decodes to the same (v, omega) in its body frame at the
+    pose's stamp and carries rmw_zenoh's 33-byte attachment, its node and publisher liveliness tokens are up
+    while it runs and gone after close, junk on its keys is counted, a stale broadcast stops it."""
+    monkeypatch.setenv("ROS_DOMAIN_ID", "3")
     sc = resolve_scenario("waypoints")
     keys = Keys("unit")
     port = free_port()
@@ -197,9 +200,18 @@ def test_one_robot_process_is_ground_command_and_speaks_ros2(tmp_path):
     counters = Counters()
     ping = me.declare_queryable("unit/aerial/ping", lambda q: q.reply("unit/aerial/ping", b"ok"))
     wheels_in: Inbox[Wheels] = Inbox(me, keys.wheels(0), "wheels", Wheels.from_bytes, counters)
-    twists: list[bytes] = []
+    twists: list[tuple[bytes, bytes | None]] = []
     twist_sub = me.declare_subscriber(
-        cdr.ros_topic_key(cdr.cmd_vel_topic("unit", 0)), lambda s: twists.append(s.payload.to_bytes())
+        cdr.ros_topic_key(cdr.cmd_vel_topic("unit", 0), domain_id=3),
+        lambda s: twists.append(
+            (s.payload.to_bytes(), None if s.attachment is None else s.attachment.to_bytes())
+        ),
+    )
+    ros_tokens: dict[str, bool] = {}
+    ros_live = me.liveliness().declare_subscriber(
+        "@ros2_lv/3/**",
+        lambda s: ros_tokens.__setitem__(str(s.key_expr), s.kind == zenoh.SampleKind.PUT),
+        history=True,
     )
     live = Liveliness(me, keys)
     stop = StopFlag()
@@ -240,9 +252,25 @@ def test_one_robot_process_is_ground_command_and_speaks_ros2(tmp_path):
         deadline = time.monotonic() + 5
         while not twists and time.monotonic() < deadline:
             time.sleep(0.01)
-        (lin, ang) = cdr.decode_twist(twists[0])
+        payload, attachment = twists[0]
+        cmd = cdr.decode_twist_stamped(payload)
         v, omega = wheels_to_unicycle(w.left, w.right, sc.robot.wheel_base)
-        assert lin == (pytest.approx(float(v)), 0.0, 0.0) and ang == (0.0, 0.0, pytest.approx(float(omega)))
+        assert (cmd.sec, cmd.nanosec, cmd.frame_id) == (1, 0, "robot_0/base_link")
+        assert cmd.linear == (float(v), 0.0, 0.0) and cmd.angular == (0.0, 0.0, float(omega))
+        assert attachment is not None and len(attachment) == 33
+        att = rmw_zenoh.parse_attachment(attachment)
+        assert (
+            att.seq == 0
+            and att.gid == node.ros_pub.gid
+            and abs(att.source_timestamp_ns - time.time_ns()) < 30e9
+        )
+        zid = str(node.session.info.zid())
+        node_token = f"@ros2_lv/3/{zid}/0/0/NN/%/%unit/robot_0"
+        pub_token = (
+            f"@ros2_lv/3/{zid}/0/1/MP/%/%unit/robot_0/%unit%robot_0%cmd_vel/{cdr.TWIST_STAMPED_TYPE}/"
+            f"{cdr.TWIST_STAMPED_HASH}/::,10:,:,:,,"
+        )
+        assert ros_tokens.get(node_token) is True and ros_tokens.get(pub_token) is True
         ppub.put(
             Pose(
                 stamp=1.6, step=80, robot=0, q=np.array([0.3, -0.2]), heading=heading, bcast_seq=50
@@ -252,12 +280,21 @@ def test_one_robot_process_is_ground_command_and_speaks_ros2(tmp_path):
         assert got is not None and got[1].flags & STOPPED and got[1].left == got[1].right == 0.0
         rejected = node.counters.rejected
         assert rejected.get("broadcast", 0) == len(JUNK) and rejected.get("pose", 0) == len(JUNK)
+        deadline = time.monotonic() + 5
+        while node.stats()["ros_published"] < node.computed and time.monotonic() < deadline:
+            time.sleep(0.01)
+        stats = node.stats()
+        assert stats["ros_refused"] == 0 and stats["ros_published"] == stats["computed"] >= 2
     finally:
         stop.set()
         thread.join(5)
         node.close()
-        close_quietly(live, wheels_in, twist_sub, ping, me)
+        deadline = time.monotonic() + 5
+        while any(ros_tokens.values()) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        close_quietly(live, ros_live, wheels_in, twist_sub, ping, me)
     assert not thread.is_alive()
+    assert ros_tokens and not any(ros_tokens.values())  # the node's and the publisher's tokens are gone
 
 
 def test_robot_killed_and_restarted_and_junk_on_every_key(tmp_path, scenario_file):

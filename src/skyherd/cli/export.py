@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import json
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -99,9 +100,19 @@ def write_mcap(
     namespace: str = "skyherd",
     metadata: Mapping[str, str] | None = None,
 ) -> ExportReport:
-    """``export_mcap`` with a progress bar, then the table of topics (for ``export`` and ``run --mcap``)."""
+    """``export_mcap`` with a progress bar, then the table of topics (for ``export`` and ``run --mcap``).
+
+    The bar appears with the first step written, so input the export refuses is one line, with no bar.
+    """
     steps = len(range(0, len(np.asarray(arrays["t"])), record_every)) if "t" in arrays else 0
-    with progress_bar(f"MCAP {path.name}", steps) as advance:
+    with ExitStack() as stack:
+        bar: list[Callable[[int], None]] = []
+
+        def advance(k: int) -> None:
+            if not bar:
+                bar.append(stack.enter_context(progress_bar(f"MCAP {path.name}", steps)))
+            bar[0](k)
+
         report = export_mcap(
             arrays,
             path,
@@ -147,7 +158,7 @@ def export(
 ) -> None:
     """Write the run in RUN_DIR (trajectory.npz, summary.json) as an MCAP file of ROS 2 messages.
 
-    Open it in Foxglove or Lichtblick, or replay it with ``ros2 bag play FILE``.
+    Open it in Foxglove or Lichtblick, or replay it with: ros2 bag play FILE
     """
     arrays, summary = read_run(run_dir)
     base, source = run_wheel_base(run_dir, summary, wheel_base)

@@ -303,7 +303,8 @@ def aerial(scenario: str, blackout: str | None, stats: Path | None, **kw: Any) -
     "--ros/--no-ros",
     default=True,
     show_default=True,
-    help="Also publish the command as a ROS 2 geometry_msgs/msg/Twist (CDR, rmw_zenoh key).",
+    help="Also publish the command as a ROS 2 geometry_msgs/msg/TwistStamped (CDR on rmw_zenoh's key, "
+    "with its attachment and liveliness tokens).",
 )
 @click.option(
     "--twist",
@@ -454,9 +455,10 @@ def launch(
     )
     if rt["latency_ms"]:
         lat = rt["latency_ms"]
+        ros = rt["middleware"].startswith("ros2")
+        what = "world odom -> cmd_vel received" if ros else "aerial publish -> wheel command"
         console.print(
-            f"latency aerial publish -> wheel command: p50 {lat['p50']:.2f} ms, p99 {lat['p99']:.2f} ms "
-            f"({lat['samples']} commands)"
+            f"latency {what}: p50 {lat['p50']:.2f} ms, p99 {lat['p99']:.2f} ms ({lat['samples']} commands)"
         )
     console.print(f"rejected messages {rt['rejected_total']}, deadline misses {rt['deadline_misses']}")
     for f in s["faults"]:

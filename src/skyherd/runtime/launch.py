@@ -24,7 +24,6 @@ from typing import Any
 import numpy as np
 
 from skyherd.errors import ScenarioError, TransportError
-from skyherd.transport.ros2_topics import check_namespace
 from skyherd.runtime.clock import ClockConfig
 from skyherd.runtime.common import die_with_parent
 from skyherd.runtime.faults import JUNK, Fault, outcome
@@ -34,6 +33,7 @@ from skyherd.sim.compose import build_trajectory
 from skyherd.sim.record import RecordStats, RunFacts, RunResult, mse_windows, summarize, write_npz
 from skyherd.sim.scenario import Scenario
 from skyherd.transport.broadcast import SIZE
+from skyherd.transport.ros2_topics import check_namespace
 from skyherd.transport.zenoh_bus import (
     Keys,
     ZenohConfig,
@@ -461,6 +461,7 @@ def build_result(launcher: Launcher, info: dict[str, Any]) -> tuple[RunResult, d
     bcasts = int(world_info.get("broadcasts_received") or aerial.get("broadcasts", 0))
     # broadcast payload bytes as they arrived at the world over Zenoh (every robot gets the same)
     wire_bytes = int(world_info.get("broadcast_bytes_received") or SIZE * bcasts)
+    # over ROS 2 the broadcast is a CDR-encoded sensor_msgs/JointState, not skyherd's 104-byte layout
     rejected = {name: s.get("rejected_total", 0) for name, s in stats.items()}
     lat_ms = latency * 1e3
     transport = {
@@ -527,7 +528,7 @@ def build_result(launcher: Launcher, info: dict[str, Any]) -> tuple[RunResult, d
     contacts = world_info.get("contacts")
     facts = RunFacts(
         wall_time=info["wall_time"],
-        broadcast_bytes=SIZE,
+        broadcast_bytes=SIZE if opt.transport == "zenoh" else round(wire_bytes / max(bcasts, 1)),
         contact_stats=None if contacts is None else (int(contacts[0]), int(contacts[1])),
         shape_raised_steps=aerial.get("shape_raised"),
         sensing_radius=world_info.get("sensing_radius"),

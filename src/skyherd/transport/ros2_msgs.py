@@ -26,15 +26,22 @@ from skyherd.transport.ros2_topics import (
 
 try:
     from builtin_interfaces.msg import Time
-    from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, PoseWithCovarianceStamped, Quaternion
-    from geometry_msgs.msg import TwistStamped
+    from geometry_msgs.msg import (
+        Point,
+        Pose,
+        PoseArray,
+        PoseStamped,
+        PoseWithCovarianceStamped,
+        Quaternion,
+        TwistStamped,
+    )
     from nav_msgs.msg import Odometry
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 except ImportError:  # pragma: no cover - depends on the install
     raise ConfigurationError(
         "the ROS 2 transport needs rclpy and the stock messages: pip install 'skyherd[ros2]'"
-    )
+    ) from None
 
 Array = NDArray[np.float64]
 
@@ -63,7 +70,9 @@ def _pose(x: float, y: float, yaw: float) -> Any:
     return Pose(position=Point(x=x, y=y, z=0.0), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))
 
 
-def odometry(t: float, robot_id: int, pose: Sequence[float], v: float = 0.0, omega: float = 0.0) -> Any:
+def odometry(
+    t: float, robot_id: int, pose: Sequence[float] | Array, v: float = 0.0, omega: float = 0.0
+) -> Any:
     """nav_msgs/Odometry of a robot's axle pose (x, y, heading) and body twist (v, omega)."""
     x, y, th = (float(p) for p in pose)
     _finite(f"odom of robot {robot_id}", x, y, th, v, omega)
@@ -140,8 +149,8 @@ def broadcast_of(msg: Any, seq: int = 0) -> Broadcast:
     return Broadcast(stamp=seconds(msg.header.stamp), a=a, a_dot=a_dot, seq=seq)
 
 
-def ellipse(t: float, a: Sequence[float]) -> Any:
-    """geometry_msgs/PoseWithCovarianceStamped of an abstract state: mean, yaw theta, Sigma in the x-y block."""
+def ellipse(t: float, a: Sequence[float] | Array) -> Any:
+    """geometry_msgs/PoseWithCovarianceStamped of an abstract state: mean, yaw theta, Sigma (x-y block)."""
     vals = [float(v) for v in a]
     _finite("team ellipse", *vals)
     msg = PoseWithCovarianceStamped()
@@ -152,7 +161,7 @@ def ellipse(t: float, a: Sequence[float]) -> Any:
     return msg
 
 
-def pose_stamped(t: float, position: Sequence[float]) -> Any:
+def pose_stamped(t: float, position: Sequence[float] | Array) -> Any:
     """geometry_msgs/PoseStamped of the aerial robot's position (x, y, z)."""
     x, y, z = (float(v) for v in position)
     _finite("aerial pose", x, y, z)

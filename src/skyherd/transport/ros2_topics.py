@@ -5,19 +5,18 @@ export and the rmw_zenoh keys all read this one table.
 Topics (``<ns>`` is the team's namespace, ``skyherd`` by default; frames follow REP 103 / REP 105: ``world``
 is the fixed frame, ``robot_<i>/base_link`` a robot's body at its axle centre, x forward, z up):
 
-==============================  ======================================  =======  =============================
-topic                           type                                    from     QoS
-==============================  ======================================  =======  =============================
-``/<ns>/robot_<i>/odom``        ``nav_msgs/msg/Odometry``               world    reliable, keep last 10
-``/<ns>/robot_<i>/neighbours``  ``geometry_msgs/msg/PoseArray``         world    reliable, keep last 10
-``/<ns>/robot_<i>/cmd_vel``     ``geometry_msgs/msg/TwistStamped``      robot    reliable, keep last 10
-``/<ns>/detections``            ``geometry_msgs/msg/PoseArray``         world    reliable, keep last 10
-``/<ns>/broadcast``             ``sensor_msgs/msg/JointState``          aerial   best effort, keep last 1
-``/<ns>/team/estimate``         ``geometry_msgs/msg/PoseWithCovarianceStamped``  aerial  reliable, keep last 10
-``/<ns>/team/desired``          ``geometry_msgs/msg/PoseWithCovarianceStamped``  aerial  reliable, keep last 10
-``/<ns>/aerial/pose``           ``geometry_msgs/msg/PoseStamped``       aerial   reliable, keep last 10
-``/clock``                      ``rosgraph_msgs/msg/Clock``             world    best effort, keep last 1
-==============================  ======================================  =======  =============================
+====================================  =================================  ======  ==========================
+topic                                 type (package/msg/Name)            from    QoS
+====================================  =================================  ======  ==========================
+``/<ns>/robot_<i>/odom``              ``nav_msgs Odometry``              world   reliable, keep last 10
+``/<ns>/robot_<i>/neighbours``        ``geometry_msgs PoseArray``        world   reliable, keep last 10
+``/<ns>/robot_<i>/cmd_vel``           ``geometry_msgs TwistStamped``     robot   reliable, keep last 10
+``/<ns>/detections``                  ``geometry_msgs PoseArray``        world   reliable, keep last 10
+``/<ns>/broadcast``                   ``sensor_msgs JointState``         aerial  reliable, keep last 1
+``/<ns>/team/estimate``, ``desired``  ``geometry_msgs PoseWithCov...``   aerial  reliable, keep last 10
+``/<ns>/aerial/pose``                 ``geometry_msgs PoseStamped``      aerial  reliable, keep last 10
+``/clock``                            ``rosgraph_msgs Clock``            world   best effort, keep last 1
+====================================  =================================  ======  ==========================
 
 Field mapping:
 
@@ -26,7 +25,8 @@ Field mapping:
   ``position`` = a, ``velocity`` = a_dot, ``effort`` empty. ``ros2 topic echo`` and Foxglove show the named
   numbers; Foxglove plots them.
 * **odom**: the axle centre's pose (``pose.pose.position`` x, y; ``orientation`` the heading as a yaw
-  quaternion) in ``world``, ``child_frame_id`` ``robot_<i>/base_link``, ``twist.twist`` (v, omega) in the body.
+  quaternion) in ``world``, ``child_frame_id`` ``robot_<i>/base_link``, ``twist.twist`` (v, omega) in the
+  body.
 * **neighbours** / **detections**: ``poses`` of robots' axle centres with their headings, in ``world``. The
   detections carry no ids (sorted by x then y): the abstraction's anonymity. A robot's neighbour view is
   the reference points' positions it senses (orientation identity).
@@ -82,7 +82,7 @@ def check_namespace(ns: str) -> str:
 
 def check_topic(topic: str) -> str:
     """A fully qualified ROS 2 topic name, checked token by token like the namespace."""
-    if not topic.startswith("/") or topic.endswith("/") and topic != "/":
+    if not topic.startswith("/") or (topic.endswith("/") and topic != "/"):
         raise ConfigurationError(f"ROS 2 topic {topic!r} must start with '/' and not end with one")
     check_namespace(topic)
     return topic
@@ -151,7 +151,7 @@ def quaternion_yaw(x: float, y: float, z: float, w: float) -> float:
 
 
 def ellipse_covariance(a: tuple[float, ...] | list[float]) -> list[float]:
-    """The 6 x 6 row-major pose covariance whose x-y block is Sigma of the abstract state a, zero elsewhere."""
+    """The 6 x 6 row-major pose covariance: Sigma of the abstract state a in the x-y block, zero elsewhere."""
     theta, s1, s2 = float(a[2]), float(a[3]), float(a[4])
     c, s = math.cos(theta), math.sin(theta)
     sxx = c * c * s1 + s * s * s2

@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -277,6 +278,7 @@ class RosWorld:
         self.node.create_subscription(PoseStamped, self.topics.aerial_pose, self._on_aerial, common.COMMANDS)
         self.bcast: Broadcast | None = None
         self.bcast_count = 0
+        self.bcast_bytes = 0
         self.aerial = (-np.inf, np.array(scenario.aerial.start, dtype=float))
         self.deadline_misses = 0
         self.rejected = 0
@@ -305,6 +307,12 @@ class RosWorld:
             self.rejected += 1
             return
         self.bcast_count += 1
+        if not self.bcast_bytes:
+            from rclpy.serialization import serialize_message
+
+            self.bcast_bytes = len(
+                serialize_message(msg)
+            )  # CDR, the same for every broadcast (constant size)
         if self.bcast is None or b.stamp >= self.bcast.stamp:
             self.bcast = b
 
@@ -358,24 +366,14 @@ class RosWorld:
             order = np.lexsort((pose[:, 1], pose[:, 0]))  # anonymous: sorted by position, no ids
             self.det_pub.publish(msgs.pose_array(t, pose[order, :2], pose[order, 2]))
             if self.clock.lockstep:
-                got = self.ros.spin_until(
-                    lambda: (
-                        self.bcast is not None
-                        and self.bcast.stamp >= t - EPS_T
-                        and self.aerial[0] >= t - EPS_T
-                    ),
-                    self.clock.answer_window,
-                    stop,
-                )
+                got = self.ros.spin_until(partial(self._aerial_answered, t), self.clock.answer_window, stop)
                 self.deadline_misses += not got
             self._sent_at = time.monotonic()
             self._publish_team(t)
             live = self._live()
             if self.clock.lockstep:
                 got = self.ros.spin_until(
-                    lambda: all(i in self.cmd and self.cmd[i][0] >= t - EPS_T for i in live),
-                    self.clock.answer_window,
-                    stop,
+                    partial(self._robots_answered, t, live), self.clock.answer_window, stop
                 )
                 self.deadline_misses += not got
             else:
@@ -391,6 +389,14 @@ class RosWorld:
             self.world.step(wheels[:, 0].copy(), wheels[:, 1].copy(), dt)
         done = self.recorder.steps
         return 130 if self.stop and done < self.sc.steps else 0
+
+    def _aerial_answered(self, t: float) -> bool:
+        """The broadcast and the aerial pose of time t are in."""
+        return self.bcast is not None and self.bcast.stamp >= t - EPS_T and self.aerial[0] >= t - EPS_T
+
+    def _robots_answered(self, t: float, live: list[int]) -> bool:
+        """Every live robot's cmd_vel of time t is in."""
+        return all(i in self.cmd and self.cmd[i][0] >= t - EPS_T for i in live)
 
     def _record(self, t: float, wheels: Array, live: list[int], wall: float) -> None:
         q = self.world.q.copy()
@@ -449,7 +455,7 @@ class RosWorld:
         contacts = self.world.contact_stats()
         info = {
             "broadcasts_received": self.bcast_count,
-            "broadcast_bytes_received": None,
+            "broadcast_bytes_received": self.bcast_bytes * self.bcast_count,
             "deadline_misses": self.deadline_misses,
             "steps": steps,
             "dt": self.sc.dt,
