@@ -246,11 +246,9 @@ def test_launch_over_ros2_equals_the_in_process_run_and_leaves_nothing(
     runner = CliRunner()
     res = runner.invoke(cli, ["run", *common, "--out", str(tmp_path / "run")], catch_exceptions=False)
     assert res.exit_code == 0, res.output
-    res = runner.invoke(
-        cli,
-        ["launch", *common, "--transport", "ros2", "--out", str(tmp_path / "ros")],
-        catch_exceptions=False,
-    )
+    mcap = tmp_path / "ros.mcap"
+    ros_args = ["launch", *common, "--transport", "ros2", "--out", str(tmp_path / "ros"), "--mcap", str(mcap)]
+    res = runner.invoke(cli, ros_args, catch_exceptions=False)
     assert res.exit_code == 0, res.output
     a = json.loads((tmp_path / "run" / "summary.json").read_text())
     b = json.loads((tmp_path / "ros" / "summary.json").read_text())
@@ -265,6 +263,17 @@ def test_launch_over_ros2_equals_the_in_process_run_and_leaves_nothing(
     np.testing.assert_allclose(qb, qa, atol=1e-9)
     left = subprocess.run(["pgrep", "-f", str(tmp_path / "ros")], capture_output=True, text=True, check=False)
     assert left.stdout.strip() == ""
+    # the launch's --mcap, read by mcap-ros2-support's decoder: robot 3's odom is its pose at every step
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with open(mcap, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        odom = [m for _, _, _, m in reader.iter_decoded_messages(topics=["/skyherd/robot_3/odom"])]
+    pose = np.load(tmp_path / "ros" / "trajectory.npz")["pose"][:, 3]
+    assert len(odom) == pose.shape[0]
+    got = np.array([[m.pose.pose.position.x, m.pose.pose.position.y] for m in odom])
+    np.testing.assert_allclose(got, pose[:, :2], rtol=0, atol=1e-12)
 
 
 def test_ros2_names_are_checked_up_front(tmp_path: Path) -> None:

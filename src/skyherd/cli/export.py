@@ -130,6 +130,14 @@ def write_mcap(
     return report
 
 
+def export_result(result: Any, mcap_path: Path, source: str) -> None:
+    """Write a finished run (``skyherd run`` or ``skyherd launch``) as MCAP, with its summary as metadata."""
+    s = result.summary
+    meta = {key: str(s[key]) for key in SUMMARY_METADATA}
+    meta |= {"source": source, "wheel_base_source": "the run's scenario (robot.wheel_base)"}
+    write_mcap(result.arrays, mcap_path, wheel_base=result.robot.wheel_base, metadata=meta)
+
+
 @cli.command()
 @click.argument("run_dir", type=click.Path(path_type=Path))
 @click.option(

@@ -390,6 +390,13 @@ def robot(
     show_default=True,
     help="Seconds the world waits for every process to come up.",
 )
+@click.option(
+    "--mcap",
+    "mcap_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also write the run as an MCAP file of ROS 2 messages (as skyherd export does).",
+)
 def launch(
     scenario: str,
     out: Path | None,
@@ -401,6 +408,7 @@ def launch(
     faults: tuple[str, ...],
     ros: bool,
     startup: float,
+    mcap_path: Path | None = None,
     **kw: Any,
 ) -> None:
     """Run SCENARIO as separate processes (world, aerial robot, one per ground robot) over Zenoh on
@@ -473,6 +481,10 @@ def launch(
         f"{len(lo['ports_open_after'])} of {lo['ports']} ports open"
     )
     console.print(f"wrote {len(paths)} files to {out}/: " + ", ".join(p.name for p in paths))
+    if mcap_path is not None:
+        from skyherd.cli.export import export_result
+
+        export_result(result, mcap_path, f"skyherd launch {scenario}")
 
 
 if (

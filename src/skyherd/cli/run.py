@@ -199,14 +199,9 @@ def run(
         )
     console.print(f"wrote {len(paths)} files to {out}/: " + ", ".join(p.name for p in paths))
     if mcap_path is not None:
-        from skyherd.cli.export import SUMMARY_METADATA, write_mcap
+        from skyherd.cli.export import export_result
 
-        meta = {key: str(s[key]) for key in SUMMARY_METADATA}
-        meta |= {
-            "source": f"skyherd run {scenario}",
-            "wheel_base_source": "the run's scenario (robot.wheel_base)",
-        }
-        write_mcap(result.arrays, mcap_path, wheel_base=result.robot.wheel_base, metadata=meta)
+        export_result(result, mcap_path, f"skyherd run {scenario}")
 
 
 @cli.command()
