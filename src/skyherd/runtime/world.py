@@ -24,15 +24,13 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from skyherd.aerial.estimator import TruthEstimator
 from skyherd.errors import TransportError
-from skyherd.model.observation import Observation
 from skyherd.runtime.clock import ClockConfig, make_clock
 from skyherd.runtime.common import StopFlag, run_node, write_stats
 from skyherd.runtime.lockstep import Commands, await_aerial, await_wheels, commands_for
 from skyherd.runtime.membership import Membership
-from skyherd.sim.compose import build_trajectory, build_world
-from skyherd.sim.record import Recorder, StepRecord, write_npz
+from skyherd.runtime.world_record import WorldRecord
+from skyherd.sim.compose import build_world
 from skyherd.sim.scenario import Scenario
 from skyherd.transport.broadcast import Broadcast
 from skyherd.transport.messages import (
@@ -54,9 +52,6 @@ from skyherd.transport.zenoh_bus import (
     close_quietly,
     open_session,
 )
-
-TRANSPORT_SERIES = ("alive", "moving", "stopped", "bcast_age", "step_wall", "aerial_alive")
-"""Per-step figures of the transport that the world records beside the run's record (transport.npz)."""
 
 
 @dataclass(frozen=True)
@@ -81,12 +76,10 @@ class WorldNode:
     ) -> None:
         self.sc, self.opt, self.keys, self.stop = scenario, options, keys, stop
         self.robot = scenario.robot
-        self.trajectory = build_trajectory(scenario)
         self.dt = scenario.dt
         self.clock = make_clock(options.clock, self.dt)
         self.world = build_world(scenario)
         self.team = Membership(scenario.robots, self.robot)
-        self.truth = TruthEstimator()
         # the robots sense as far as their avoidance rule needs (its own radius) unless told otherwise
         rule_radius = float(scenario.avoidance_config(self.robot).radius)
         self.radius = options.sensing_radius or rule_radius
@@ -101,9 +94,8 @@ class WorldNode:
         self.pub_times: dict[int, float] = {}
         self.cmd_times: list[tuple[int, float]] = []
         self.deadline_misses = 0
-        self.recorder = Recorder(2 * self.robot.epsilon)
-        self.transport: dict[str, list[float]] = {key: [] for key in TRANSPORT_SERIES}
-        self.flags: list[tuple[list[int], np.ndarray]] = []
+        self.record = WorldRecord(scenario)
+        """Every step: the run's recorder and the transport's series (``runtime.world_record``)."""
         self.session = open_session(zcfg)
         self.obs_pub = self.session.declare_publisher(keys.obs)
         self.status_pub = self.session.declare_publisher(keys.status)
@@ -283,39 +275,24 @@ class WorldNode:
         return alive, got
 
     def _record(self, t: float, cmd: Commands, wall: float, alive: set[int]) -> None:
-        q = self.world.q.copy()
-        a = self.truth.estimate(Observation(t, q, self.aerial_pos, heading=self.world.heading)).a
-        a_des, _ = self.trajectory(t)
-        b = self.latest_bcast
-        ids = np.array(self.team.ids)
-        self.recorder.add(
-            StepRecord(
-                t=t,
-                q=q,
-                pose=self.world.poses(),
-                a=a,
-                a_des=np.asarray(a_des, float),
-                a_est=b.a.copy() if b is not None else np.full(5, np.nan),
-                a_dot_cmd=b.a_dot.copy() if b is not None else np.full(5, np.nan),
-                u_tilde=cmd.u_tilde,
-                u_hat=cmd.u_hat,
-                wheels=cmd.wheels,
-                aerial=self.aerial_pos.copy(),
-                n_seen=self.n_seen,
-                ids=ids,
-            )
-        )
         extra = {
             "alive": len(alive & set(self.team.ids)),
-            "moving": int(np.count_nonzero(np.any(cmd.wheels != 0, axis=1))),
             "stopped": int(np.count_nonzero(cmd.flags & STOPPED)),
-            "bcast_age": t - b.stamp if b is not None else np.inf,
             "step_wall": wall,
             "aerial_alive": float(self.live.is_alive("aerial")),
         }
-        for key, value in extra.items():
-            self.transport[key].append(float(value))
-        self.flags.append((self.team.ids.copy(), cmd.flags))
+        commands = (cmd.u_tilde, cmd.u_hat, cmd.wheels)
+        self.record.add(
+            t,
+            self.world,
+            self.aerial_pos,
+            self.latest_bcast,
+            commands,
+            self.n_seen,
+            self.team.ids,
+            cmd.flags,
+            extra,
+        )
 
     def _status(self, k: int, t: float, state: str = "running") -> None:
         robots = len(self.team.ids)
@@ -352,7 +329,7 @@ class WorldNode:
             self.world.step(cmd.wheels[:, 0].copy(), cmd.wheels[:, 1].copy(), self.dt)
             if self.clock.lockstep or k % 5 == 0:
                 self._status(k, t)
-        done = self.recorder.steps
+        done = self.record.steps
         if self.stop and done < self.sc.steps:
             # stopped before the end (Ctrl-C, SIGTERM or a stop message): say so, with the shell's code
             self._status(done, done * self.dt, "stopped")
@@ -361,19 +338,6 @@ class WorldNode:
         return 0
 
     # -- the record ------------------------------------------------------------------------------------
-    def transport_arrays(self) -> dict[str, np.ndarray]:
-        """Per-step transport figures; ``flags`` per robot slot (-1: absent), ``present`` robots per step."""
-        out = {key: np.array(values) for key, values in self.transport.items()}
-        slots = max((max(ids) for ids, _ in self.flags if ids), default=-1) + 1
-        flags = np.full((len(self.flags), slots), -1, dtype=np.int64)
-        for k, (ids, f) in enumerate(self.flags):
-            flags[k, ids] = f
-        out["flags"] = flags
-        out["present"] = np.array([len(ids) for ids, _ in self.flags])
-        series = self.recorder.series()
-        out["min_separation"], out["collisions"] = series["min_separation"], series["collisions"]
-        return out
-
     def latencies(self) -> np.ndarray:
         """Seconds from the aerial robot's publish of broadcast s to a robot's wheel command computed on
         it."""
@@ -381,23 +345,16 @@ class WorldNode:
         return np.array(lat, dtype=float)
 
     def write_record(self) -> None:
-        """``record`` (.npz): the run's arrays as trajectory.npz holds them (``traj_*``), the transport's
-        (``net_*``) and the latencies; ``.record.npz`` (and ``.record.json``) the record's series; ``.json``
-        the counters."""
-        if self.opt.record is None or not self.recorder.steps:
+        """The record files the launcher reads (``skyherd.runtime.world_record``)."""
+        if self.opt.record is None:
             return
-        path = Path(self.opt.record)
-        arrays = {f"traj_{k}": v for k, v in self.recorder.arrays().items()}
-        arrays |= {f"net_{k}": v for k, v in self.transport_arrays().items()}
-        write_npz({**arrays, "latency": self.latencies()}, path)
-        self.recorder.stats().save(path.with_name(path.stem + ".record.npz"))
         t0 = min((e["wall"] for e in self.events), default=0.0)
         contacts = self.world.contact_stats()
         info = {
             "broadcasts_received": self.bcast_count,
             "broadcast_bytes_received": self.counters.payload_bytes.get("broadcast", 0),
             "deadline_misses": self.deadline_misses,
-            "steps": self.recorder.steps,
+            "steps": self.record.steps,
             "dt": self.dt,
             "clock": self.clock.kind,
             "sensing_radius": self.radius,
@@ -405,7 +362,7 @@ class WorldNode:
             "liveliness": [{**e, "wall": e["wall"] - t0} for e in self.events[-200:]],
             **self.counters.as_dict(),
         }
-        path.with_suffix(".json").write_text(json.dumps(info, indent=1, default=float) + "\n")
+        self.record.write(Path(self.opt.record), self.latencies(), info)
 
     def close(self) -> None:
         try:
@@ -419,7 +376,7 @@ class WorldNode:
                 self.opt.stats,
                 {
                     "role": "world",
-                    "steps": self.recorder.steps,
+                    "steps": self.record.steps,
                     "deadline_misses": self.deadline_misses,
                     **self.counters.as_dict(),
                 },

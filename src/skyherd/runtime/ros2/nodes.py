@@ -20,7 +20,6 @@ rclpy.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
 from functools import partial
@@ -32,16 +31,14 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from skyherd.aerial.agent import AerialAgent
-from skyherd.aerial.estimator import TruthEstimator
 from skyherd.errors import MessageError, TransportError
 from skyherd.ground.law import GroundRobot
 from skyherd.model.diffdrive import unicycle_to_wheels, wheels_to_unicycle
-from skyherd.model.observation import Observation
 from skyherd.runtime.clock import ClockConfig, make_clock
 from skyherd.runtime.common import StopFlag, write_stats
 from skyherd.runtime.ros2 import common
-from skyherd.sim.compose import avoidance_rule, build_agent, build_trajectory, build_world
-from skyherd.sim.record import Recorder, StepRecord, write_npz
+from skyherd.runtime.world_record import WorldRecord
+from skyherd.sim.compose import avoidance_rule, build_agent, build_world
 from skyherd.sim.scenario import Scenario
 from skyherd.transport import ros2_msgs as msgs
 from skyherd.transport.broadcast import Broadcast
@@ -246,9 +243,8 @@ class RosWorld:
         self.sc, self.opt, self.stop = scenario, options, stop
         self.clock = make_clock(options.clock, scenario.dt)
         self.world = build_world(scenario)
-        self.trajectory = build_trajectory(scenario)
-        self.truth = TruthEstimator()
-        self.recorder = Recorder(2 * scenario.robot.epsilon)
+        self.record = WorldRecord(scenario)
+        """Every step: the run's recorder and the transport's series (``runtime.world_record``)."""
         rule = scenario.avoidance_config(scenario.robot)
         self.radius = options.sensing_radius or float(rule.radius)
         self.topics = Topics(options.namespace)
@@ -282,9 +278,6 @@ class RosWorld:
         self.aerial = (-np.inf, np.array(scenario.aerial.start, dtype=float))
         self.deadline_misses = 0
         self.rejected = 0
-        self.transport: dict[str, list[float]] = {
-            k: [] for k in ("alive", "moving", "stopped", "bcast_age", "step_wall", "aerial_alive")
-        }
         self.latency: list[float] = []
         self._sent_at = 0.0
 
@@ -387,7 +380,7 @@ class RosWorld:
             self._record(t, wheels, live, time.perf_counter() - w0)
             self.world.set_aerial(self.aerial[1])
             self.world.step(wheels[:, 0].copy(), wheels[:, 1].copy(), dt)
-        done = self.recorder.steps
+        done = self.record.steps
         return 130 if self.stop and done < self.sc.steps else 0
 
     def _aerial_answered(self, t: float) -> bool:
@@ -399,86 +392,48 @@ class RosWorld:
         return all(i in self.cmd and self.cmd[i][0] >= t - EPS_T for i in live)
 
     def _record(self, t: float, wheels: Array, live: list[int], wall: float) -> None:
-        q = self.world.q.copy()
-        a = self.truth.estimate(Observation(t, q, self.aerial[1], heading=self.world.heading)).a
-        a_des, _ = self.trajectory(t)
-        b = self.bcast
         h = self.world.heading
         v, omega = wheels_to_unicycle(wheels[:, 0], wheels[:, 1], self.sc.robot.wheel_base)
         # cmd_vel carries (v, omega): the reference point's velocity is Eq. 3 of it; its split into the
         # abstract and the avoidance term stays on the robot (u_hat is recorded as 0)
         lat = self.sc.robot.offset * omega
         u = np.column_stack([h[:, 0] * v - h[:, 1] * lat, h[:, 1] * v + h[:, 0] * lat])
-        self.recorder.add(
-            StepRecord(
-                t=t,
-                q=q,
-                pose=self.world.poses(),
-                a=a,
-                a_des=np.asarray(a_des, float),
-                a_est=b.a.copy() if b is not None else np.full(5, np.nan),
-                a_dot_cmd=b.a_dot.copy() if b is not None else np.full(5, np.nan),
-                u_tilde=u,
-                u_hat=np.zeros_like(u),
-                wheels=wheels,
-                aerial=self.aerial[1].copy(),
-                n_seen=self.sc.robots,
-                ids=np.arange(self.sc.robots),
-            )
-        )
+        n = self.sc.robots
         extra = {
             "alive": len(live),
-            "moving": int(np.count_nonzero(np.any(wheels != 0, axis=1))),
-            "stopped": self.sc.robots - len(live),
-            "bcast_age": t - b.stamp if b is not None else np.inf,
+            "stopped": n - len(live),
             "step_wall": wall,
             "aerial_alive": float(self.node.count_publishers(self.topics.broadcast) > 0),
         }
-        for key, value in extra.items():
-            self.transport[key].append(float(value))
+        ids = list(range(n))
+        flags = np.zeros(n, dtype=np.int64)
+        commands = (u, np.zeros_like(u), wheels)
+        self.record.add(t, self.world, self.aerial[1], self.bcast, commands, n, ids, flags, extra)
 
     def write_record(self) -> None:
-        """The same record files as the Zenoh world (``skyherd.runtime.world.WorldNode.write_record``)."""
-        if self.opt.record is None or not self.recorder.steps:
+        """The same record files as the Zenoh world (``skyherd.runtime.world_record``)."""
+        if self.opt.record is None:
             return
-        path = Path(self.opt.record)
-        net: dict[str, NDArray[Any]] = {k: np.array(v) for k, v in self.transport.items()}
-        steps = self.recorder.steps
-        net["flags"] = np.zeros((steps, self.sc.robots), dtype=np.int64)
-        net["present"] = np.full(steps, self.sc.robots)
-        series = self.recorder.series()
-        net["min_separation"], net["collisions"] = series["min_separation"], series["collisions"]
-        arrays = {f"traj_{k}": v for k, v in self.recorder.arrays().items()}
-        arrays |= {f"net_{k}": v for k, v in net.items()}
-        write_npz({**arrays, "latency": np.array(self.latency)}, path)
-        self.recorder.stats().save(path.with_name(path.stem + ".record.npz"))
         contacts = self.world.contact_stats()
         info = {
             "broadcasts_received": self.bcast_count,
             "broadcast_bytes_received": self.bcast_bytes * self.bcast_count,
             "deadline_misses": self.deadline_misses,
-            "steps": steps,
+            "steps": self.record.steps,
             "dt": self.sc.dt,
             "clock": self.clock.kind,
             "sensing_radius": self.radius,
             "contacts": None if contacts is None else list(contacts),
             "rejected_total": self.rejected,
         }
-        path.with_suffix(".json").write_text(json.dumps(info, indent=1, default=float) + "\n")
+        self.record.write(Path(self.opt.record), np.array(self.latency), info)
 
     def close(self) -> None:
         try:
             self.write_record()
         finally:
-            write_stats(
-                self.opt.stats,
-                {
-                    "role": "world",
-                    "steps": self.recorder.steps,
-                    "deadline_misses": self.deadline_misses,
-                    "rejected_total": self.rejected,
-                },
-            )
+            stats = {"role": "world", "steps": self.record.steps, "deadline_misses": self.deadline_misses}
+            write_stats(self.opt.stats, {**stats, "rejected_total": self.rejected})
             self.ros.close(self.node)
 
 
