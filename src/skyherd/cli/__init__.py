@@ -27,6 +27,15 @@ def cli() -> None:
 
 
 def main() -> None:
-    from skyherd.cli import bench, compare, export, processes, reproduce, run, stress  # noqa: F401  (registers)
+    from skyherd.cli import (  # noqa: F401  (importing them registers the commands)
+        bench,
+        compare,
+        export,
+        gallery,
+        processes,
+        reproduce,
+        run,
+        stress,
+    )
 
     cli()

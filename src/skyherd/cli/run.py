@@ -8,7 +8,7 @@ import click
 
 from skyherd.cli import cli
 from skyherd.cli.common import console, fmt, mse_table, progress_bar
-from skyherd.sim.artifacts import write_run
+from skyherd.sim.artifacts import artifact_count, write_run
 from skyherd.sim.scenario import Scenario, builtin_names, load_scenario
 from skyherd.sim.simulator import Simulation
 
@@ -158,8 +158,11 @@ def run(
     sim = Simulation(sc, record_every=record_every)
     with progress_bar(f"{sc.name}: {sc.robots} robots", sc.steps) as advance:
         result = sim.run(progress=advance)
-    with console.status("writing figures" if figures else "writing"):
-        paths = write_run(result, out, figures=figures, animation=animation)
+    total = artifact_count(result, figures, animation)
+    with progress_bar(f"writing {out}/", total) as advance:
+        paths = write_run(
+            result, out, figures=figures, animation=animation, progress=lambda _name: advance(1)
+        )
     s = result.summary
     console.print(mse_table(s, f"{sc.name}: {sc.robots} robots, {sc.duration:g} s, seed {sc.seed}"))
     console.print(

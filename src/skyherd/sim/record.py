@@ -243,11 +243,14 @@ class Summary(Mapping[str, Any]):
     """Only in a launch: processes, middleware, latency, rejected messages, leftovers."""
     faults: list[dict[str, Any]] | None = None
     """Only in a launch: each injected fault and what it did."""
+    artifacts: dict[str, float] | None = None
+    """Seconds each written artifact took (``sim.artifacts.write_run``)."""
 
     def as_dict(self) -> dict[str, Any]:
-        """The summary as summary.json holds it (a launch's two extra keys only in a launch)."""
+        """The summary as summary.json holds it (a launch's two extra keys only in a launch; ``artifacts``
+        once the run's folder was written)."""
         out = asdict(self)
-        for key in ("runtime", "faults"):
+        for key in ("runtime", "faults", "artifacts"):
             if out[key] is None:
                 del out[key]
         return out
@@ -359,10 +362,22 @@ def summarize(
     )
 
 
+COMPRESS_BELOW = 64 * 2**20
+"""Arrays of more bytes than this are stored uncompressed: deflate costs tens of seconds on a large run
+(2000 robots, 1000 steps: 176 MB in 40 s) and saves a fifth of the size; np.load reads both alike."""
+
+
 def write_npz(arrays: Mapping[str, NDArray[Any]], path: Path) -> Path:
-    """Arrays by name, compressed: trajectory.npz (module docstring), transport.npz, the world's record."""
-    # numpy's stub types **kwds as if a key could be ``allow_pickle``; every key here is an array's name
-    np.savez_compressed(path, **arrays)  # type: ignore[arg-type]
+    """Arrays by name as .npz: trajectory.npz (module docstring), transport.npz, the world's record.
+    Compressed unless the arrays hold more than ``COMPRESS_BELOW`` bytes. Written to a temporary name and
+    renamed, so a reader never sees half a file."""
+    raw = sum(np.asarray(v).nbytes for v in arrays.values())
+    save = np.savez_compressed if raw < COMPRESS_BELOW else np.savez
+    tmp = path.with_name(path.name + ".part")
+    with open(tmp, "wb") as f:
+        # numpy's stub types **kwds as if a key could be ``allow_pickle``; every key here is an array's name
+        save(f, **arrays)  # type: ignore[arg-type]
+    tmp.replace(path)
     return path
 
 
