@@ -26,6 +26,7 @@ from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
+from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
 from skyherd.abstraction.phi import abstract_state  # noqa: E402
@@ -285,3 +286,52 @@ def test_ros2_names_are_checked_up_front(tmp_path: Path) -> None:
         res = CliRunner().invoke(cli, ["launch", "waypoints", "--transport", "ros2", "--team", bad])
         assert res.exit_code == 2, res.output
         assert "ROS 2 namespace" in res.output and bad in res.output
+
+
+def test_ctrl_c_in_a_ros2_launch_exits_130_and_leaves_nothing(tmp_path: Path, ros_domain: str) -> None:
+    """Ctrl-C while the ROS 2 team runs: exit code 130 and no node left."""
+    out = tmp_path / "interrupted"
+    argv = [
+        "launch",
+        "waypoints",
+        "--transport",
+        "ros2",
+        "--duration",
+        "600",
+        "--out",
+        str(out),
+        "--no-figures",
+    ]
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "from skyherd.cli import main; main()", *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+        env=_env(ros_domain),
+    )
+    try:
+        # running: the world node publishes /clock once the team is up (seen through ROS 2 itself)
+        probe = Node("probe", context=CONTEXT[0])
+        ticks: list[int] = []
+        # /clock is best effort (as ROS 2's own publishers of it): a best-effort subscription receives it
+        probe.create_subscription(
+            Clock, "/clock", lambda m: ticks.append(m.clock.sec), qos_profile_sensor_data
+        )
+        ex = SingleThreadedExecutor(context=CONTEXT[0])
+        ex.add_node(probe)
+        end = time.monotonic() + 120
+        while time.monotonic() < end and len(ticks) < 20:
+            ex.spin_once(timeout_sec=0.1)
+        ex.remove_node(probe)
+        probe.destroy_node()
+        ex.shutdown()
+        assert len(ticks) >= 20, "the ROS 2 team did not start"
+        os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+        code = proc.wait(60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5)
+    left = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True, check=False)
+    assert left.stdout.strip() == ""
+    assert code == 130, proc.stdout.read().decode()[-2000:] if proc.stdout else code

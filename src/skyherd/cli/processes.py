@@ -360,7 +360,12 @@ def robot(
     help="Record every K-th step in trajectory.npz.",
 )
 @click.option("--figures/--no-figures", default=True, show_default=True, help="Write the PNG figures.")
-@click.option("--animation/--no-animation", default=True, show_default=True, help="Write animation.gif.")
+@click.option(
+    "--animation/--no-animation",
+    default=True,
+    show_default=True,
+    help="Write the animation (animation.mp4; animation.gif without ffmpeg).",
+)
 @_scenario_options
 @click.option(
     "--timeout",

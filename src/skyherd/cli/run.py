@@ -109,7 +109,12 @@ def scenario_from_options(
     help="Null-space triads (default), or the plain pairwise repulsion baseline.",
 )
 @click.option("--figures/--no-figures", default=True, show_default=True, help="Write the PNG figures.")
-@click.option("--animation/--no-animation", default=True, show_default=True, help="Write animation.gif.")
+@click.option(
+    "--animation/--no-animation",
+    default=True,
+    show_default=True,
+    help="Write the animation (animation.mp4; animation.gif without ffmpeg).",
+)
 @click.option(
     "--mcap",
     "mcap_path",

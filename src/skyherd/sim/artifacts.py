@@ -35,7 +35,9 @@ def artifact_steps(result: RunResult, out: Path, figures: bool = True, animation
 
         steps.append(("estimation figures", estimation))
     if animation:
-        steps.append(("animation", lambda: [fig.animate(result, out / "animation.gif")]))
+        from skyherd.viz.animation import write_animation
+
+        steps.append(("animation", lambda: [write_animation(result, out)]))
     return steps
 
 
