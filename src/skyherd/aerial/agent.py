@@ -9,6 +9,7 @@ altitude the policy of Section IV-C chooses (Eq. 4).
 from __future__ import annotations
 
 import warnings
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -67,6 +68,7 @@ class AerialAgent:
         altitude: AltitudePolicy | None = None,
         packing_radius: float | None = None,
         yaw: Callable[[float], float] | None = None,
+        predict: bool = False,
     ) -> None:
         self.trajectory = trajectory
         self.controller = controller
@@ -78,6 +80,25 @@ class AerialAgent:
         self.yaw: Callable[[float], float] = yaw if yaw is not None else _no_yaw
         self.shape_raised = 0
         """Control periods in which the commanded shape was below the packing bound and was raised."""
+        self.predict = predict
+        """Carry an estimate that is older than the observation forward by the aerial robot's own commands
+        since it was measured (compensation of the sensing latency; off by default)."""
+        self.commands: deque[tuple[float, Array]] = deque(maxlen=4096)
+        """(time, a_dot) of the broadcasts sent, newest last (for ``predict``)."""
+
+    def predicted(self, est: Estimate, t: float) -> Estimate:
+        """``est`` (measured at est.t) carried to t along the a_dot this robot broadcast since: each command
+        held until the next (piecewise constant, as the robots apply it)."""
+        if est.t >= t - 1e-9 or not self.commands:
+            return est
+        a = est.a.copy()
+        times = [c[0] for c in self.commands] + [t]
+        for (t0, a_dot), t1 in zip(self.commands, times[1:], strict=True):
+            lo, hi = max(t0, est.t), min(t1, t)
+            if hi > lo:
+                a += (hi - lo) * a_dot
+        a[3:] = np.maximum(a[3:], 1e-9)
+        return Estimate(t=t, a=a, n_seen=est.n_seen)
 
     @property
     def position(self) -> Array:
@@ -98,6 +119,8 @@ class AerialAgent:
         """Estimate a from an observation, read a_des(t), bound the shape, and compute the broadcast."""
         t, yaw = obs.t, obs.aerial_yaw
         est = self.estimator.estimate(obs)
+        if self.predict and np.all(np.isfinite(est.a)):
+            est = self.predicted(est, t)
         a_des, a_dot_des = self.trajectory(t)
         a_des, a_dot_des = np.asarray(a_des, dtype=float), np.asarray(a_dot_des, dtype=float)
         if not np.all(np.isfinite(est.a)):  # nothing seen yet (a camera beside the team): hold the team still
@@ -117,6 +140,8 @@ class AerialAgent:
                     )
                 self.shape_raised += 1
         a_b, a_dot = self.controller.command(est.a, a_cmd, a_dot_cmd)
+        if self.predict:
+            self.commands.append((t, a_dot.copy()))
         return AerialDecision(est, a_des, a_b, a_dot, yaw)
 
     def fly(self, decision: AerialDecision, dt: float) -> Array:

@@ -19,13 +19,16 @@ from skyherd.abstraction.nullspace import AvoidanceConfig
 from skyherd.aerial.agent import AerialAgent
 from skyherd.aerial.controller import AbstractController
 from skyherd.aerial.estimator import Estimator, TruthEstimator
+from skyherd.aerial.latency import DelayedEstimator
 from skyherd.aerial.perception import AltitudePolicy, CameraEstimator, TrackerEstimator
 from skyherd.aerial.trajectory import Trajectory
 from skyherd.errors import ConfigurationError
 from skyherd.ground.law import GroundConfig
 from skyherd.model.diffdrive import DiffDrive
 from skyherd.sim.scenario import Scenario
+from skyherd.transport.link import LossyLink
 from skyherd.world.base import World
+from skyherd.world.disturbed import DisturbedWorld
 from skyherd.world.kinematic import KinematicWorld
 
 if TYPE_CHECKING:
@@ -35,6 +38,10 @@ Array = NDArray[np.float64]
 
 PERCEPTION_STREAM = 4
 """Perception's random stream is seeded with (scenario seed, PERCEPTION_STREAM), apart from the start's."""
+ACTUATION_STREAM = 5
+"""The actuation errors' stream: (scenario seed, ACTUATION_STREAM)."""
+LINK_STREAM = 6
+"""The broadcast link's stream: (scenario seed, LINK_STREAM)."""
 
 
 def initial_poses(scenario: Scenario, rng: np.random.Generator | None = None) -> Array:
@@ -97,6 +104,20 @@ def build_estimator(scenario: Scenario) -> Estimator:
     raise ConfigurationError(f"unknown estimator {scenario.estimator!r} (truth, tracker or camera)")
 
 
+def with_sensing(scenario: Scenario, estimator: Estimator) -> Estimator:
+    """The estimator behind the scenario's sensing rate and latency (itself when those are off)."""
+    sensing = scenario.disturbances.sensing
+    return DelayedEstimator(estimator, sensing) if sensing.active else estimator
+
+
+def build_link(scenario: Scenario) -> LossyLink | None:
+    """The broadcast link of the scenario's disturbances, or None for a perfect one."""
+    link = scenario.disturbances.link
+    if not link.active:
+        return None
+    return LossyLink(link, np.random.default_rng([scenario.seed, LINK_STREAM]))
+
+
 def build_altitude_policy(scenario: Scenario) -> AltitudePolicy | None:
     """The fitting altitude policy if the scenario asks for it (``auto`` does with the camera), else None."""
     alt = scenario.perception.altitude
@@ -112,11 +133,12 @@ def build_agent(scenario: Scenario, estimator: Estimator | None = None) -> Aeria
     return AerialAgent(
         trajectory=build_trajectory(scenario),
         controller=AbstractController(scenario.controller, robot),
-        estimator=estimator if estimator is not None else build_estimator(scenario),
+        estimator=with_sensing(scenario, estimator if estimator is not None else build_estimator(scenario)),
         flight=scenario.aerial,
         altitude=build_altitude_policy(scenario),
         packing_radius=scenario.packing_radius(robot) if scenario.avoidance.packing_bound else None,
         yaw=scenario.perception.aerial_yaw,
+        predict=scenario.disturbances.predict,
     )
 
 
@@ -127,13 +149,19 @@ def build_world(scenario: Scenario, poses: Array | None = None) -> World:
     starting at ``scenario.aerial.start``.
     """
     pose = initial_poses(scenario) if poses is None else poses
+    world: World
     if scenario.backend == "kinematic":
-        return KinematicWorld(pose, scenario.robot)
-    if scenario.backend == "mujoco":
+        world = KinematicWorld(pose, scenario.robot)
+    elif scenario.backend == "mujoco":
         from skyherd.world.physics import MujocoWorld
 
-        return MujocoWorld(pose, scenario.robot, scenario.physics, aerial=scenario.aerial.start)
-    raise ConfigurationError(f"unknown world backend {scenario.backend!r} (kinematic or mujoco)")
+        world = MujocoWorld(pose, scenario.robot, scenario.physics, aerial=scenario.aerial.start)
+    else:
+        raise ConfigurationError(f"unknown world backend {scenario.backend!r} (kinematic or mujoco)")
+    actuation = scenario.disturbances.actuation
+    if actuation.active:  # the plant's imperfections wrap the plant: no law knows of them
+        world = DisturbedWorld(world, actuation, np.random.default_rng([scenario.seed, ACTUATION_STREAM]))
+    return world
 
 
 def connect_camera(scenario: Scenario, agent: AerialAgent, world: World) -> None:
@@ -142,6 +170,8 @@ def connect_camera(scenario: Scenario, agent: AerialAgent, world: World) -> None
         from skyherd.world.physics.camera import attach_renderer
         from skyherd.world.physics.world import MujocoWorld
 
+        if isinstance(world, DisturbedWorld):
+            world = world.inner
         if not isinstance(world, MujocoWorld):
             raise ConfigurationError("physics.render_camera needs the mujoco world")
         attach_renderer(agent.estimator, world)

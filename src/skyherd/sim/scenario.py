@@ -19,10 +19,13 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from skyherd.abstraction.nullspace import AvoidanceConfig
 from skyherd.aerial.controller import ControllerConfig
 from skyherd.aerial.flight import FlightConfig
+from skyherd.aerial.latency import Sensing
 from skyherd.aerial.perception.config import PerceptionSection
 from skyherd.aerial.trajectory import Sinusoid, Trajectory, Waypoints
 from skyherd.errors import ScenarioError
 from skyherd.model.diffdrive import DiffDrive
+from skyherd.transport.link import Link
+from skyherd.world.disturbed import Actuation
 from skyherd.world.physics.scarab import PhysicsConfig
 
 Positive = Annotated[float, Field(gt=0)]
@@ -124,6 +127,26 @@ class KeyframesSection(_Strict):
         return Keyframes(tuple((k[0], k[1], k[2], k[3], k[4] * unit, k[5] * unit) for k in self.keys))
 
 
+class DisturbancesSection(_Strict):
+    """A lab instead of a vacuum (docs/disturbances.md): sensing, the broadcast link and the actuation, each
+    off by default and seeded from the scenario's seed; and the two compensations."""
+
+    sensing: Sensing = Sensing()
+    """The aerial robot's measurement rate and latency (``skyherd.aerial.latency``)."""
+    link: Link = Link()
+    """The broadcast's latency, jitter and (burst) loss (``skyherd.transport.link``)."""
+    actuation: Actuation = Actuation()
+    """Motor lag, wheel radius and base errors, slip (``skyherd.world.disturbed``)."""
+    predict: bool = False
+    """The aerial robot carries a late estimate forward by its own commands since it was measured."""
+    extrapolate: bool = True
+    """Every robot carries a late broadcast along its a_dot to the present (and stops after its timeout)."""
+
+    @property
+    def active(self) -> bool:
+        return self.sensing.active or self.link.active or self.actuation.active
+
+
 class AvoidanceSection(_Strict):
     """Collision avoidance in the null space of d phi (``abstraction.nullspace``); delta is top-level."""
 
@@ -176,6 +199,7 @@ class Scenario(_Strict):
     perception: PerceptionSection = PerceptionSection()
     """The tracker, camera, filter and altitude policy (``skyherd.aerial.perception``)."""
     physics: PhysicsConfig = PhysicsConfig()
+    disturbances: DisturbancesSection = DisturbancesSection()
 
     @model_validator(mode="after")
     def _physical_body(self) -> Scenario:

@@ -22,7 +22,7 @@ from skyherd.aerial.flight import AerialRobot
 from skyherd.aerial.trajectory import Trajectory
 from skyherd.ground.law import robot_step
 from skyherd.model.observation import Observation
-from skyherd.sim.compose import compose, initial_poses
+from skyherd.sim.compose import build_link, compose, initial_poses
 from skyherd.sim.record import Recorder, RunFacts, RunResult, StepRecord, mse_windows, summarize
 from skyherd.sim.scenario import Scenario
 from skyherd.sim.team import TeamView
@@ -52,7 +52,9 @@ class Simulation:
         self.ground = parts.ground
         """Every ground robot's configuration (``ground.law.GroundConfig``)."""
         self.truth = TruthEstimator()
-        self.bus = InProcessBus()
+        self.bus = InProcessBus(link=build_link(scenario))
+        self.late = self.bus.link is not None and scenario.disturbances.extrapolate
+        """Robots check the broadcast's age (and carry a late one forward) when the link delays it."""
         self.recorder = Recorder(2 * self.robot.epsilon, record_every)
         self.avoidance = self.ground.avoidance
         """The avoidance rule (Section III-B), or None with avoidance off."""
@@ -91,7 +93,7 @@ class Simulation:
         obs = world.observe(self.t, self.agent.position, self.agent.yaw(self.t))
         decision = self.agent.decide_on(obs)
         self.bus.publish(Broadcast(stamp=self.t, a=decision.a, a_dot=decision.a_dot, seq=self.k))
-        msg = self.bus.latest()
+        msg = self.bus.latest(self.t)
         view = None
         if self.avoidance is not None:
             # every robot senses its neighbours at the pre-step positions, before any block moves
