@@ -36,6 +36,7 @@ def main() -> None:
         reproduce,
         run,
         stress,
+        sweep,
     )
 
     cli()

@@ -49,7 +49,20 @@ def reproduce() -> None:
     show_default=True,
     help="How the aerial robot estimates the abstract state (the paper's simulations: the truth).",
 )
-def table1(trials: int, robots: int, json_path: Path | None, backend: str, estimator: str = "truth") -> None:
+@click.option(
+    "--profile",
+    type=click.Choice(["lab"]),
+    default=None,
+    help="Also run every row with a named set of disturbances (docs/disturbances.md) and print both.",
+)
+def table1(
+    trials: int,
+    robots: int,
+    json_path: Path | None,
+    backend: str,
+    estimator: str = "truth",
+    profile: str | None = None,
+) -> None:
     """Table I: MSE of the abstract state, constant and time-varying a_des, with and without v_min."""
     if estimator != "truth" and backend != "kinematic":
         raise click.UsageError("--estimator other than truth runs on the kinematic backend only")
@@ -61,6 +74,11 @@ def table1(trials: int, robots: int, json_path: Path | None, backend: str, estim
         from skyherd.sim.reproduce import Row
 
         rows = [Row(r.label, r.scenario.with_overrides(estimator=estimator)) for r in rows]
+    if profile is not None:
+        from skyherd.sim.profiles import with_profile
+        from skyherd.sim.reproduce import Row
+
+        rows += [Row(f"{r.label}, profile {profile}", with_profile(r.scenario, profile)) for r in rows]
     with progress_bar("Table I", trials * len(rows)) as advance:
         results = run_rows(rows, trials, advance)
     table = Table(
@@ -175,22 +193,32 @@ def _table1_compared(trials: int, robots: int, json_path: Path | None, backend: 
     default=None,
     help="Also write the results as JSON.",
 )
-def table2(trials: int, estimator: str, json_path: Path | None) -> None:
+@click.option(
+    "--profile",
+    type=click.Choice(["lab"]),
+    default=None,
+    help="Also run with a named set of disturbances (docs/disturbances.md) and print both.",
+)
+def table2(trials: int, estimator: str, json_path: Path | None, profile: str | None = None) -> None:
     """Table II: the hardware experiment (4 robots, two way-points, v_min 0.03, aerial robot at 1.5 m),
     with the abstract state estimated from the aerial robot's camera."""
     from skyherd.sim.reproduce import matches_table2, run_table2
 
-    with progress_bar("Table II", trials) as advance:
-        r = run_table2(trials, estimator, advance)
+    runs = [None] if profile is None else [None, profile]
+    with progress_bar("Table II", trials * len(runs)) as advance:
+        results = [run_table2(trials, estimator, advance, p) for p in runs]
+    r = results[0]
     table = Table(
         title=f"Table II: average MSE over {trials} trials, {r['robots']} robots, aerial robot at "
         f"{r['aerial_z']:g} m, estimator {estimator} (paper's figure in brackets)"
     )
     for col in ("a_des, v_min", "XY MSE (m^2)", "theta MSE (rad^2)", "s1, s2 MSE", "collisions", "matches"):
         table.add_column(col)
-    cells = [f"{fmt(r['mse'][k])} [{r['paper'][k]:.3f}]" for k in ("xy", "theta", "shape")]
-    ok = matches_table2(r) and r["collisions"] == 0
-    table.add_row(r["row"], *cells, str(r["collisions"]), "[green]yes[/]" if ok else "[red]no[/]")
+    for p, res in zip(runs, results, strict=True):
+        cells = [f"{fmt(res['mse'][k])} [{res['paper'][k]:.3f}]" for k in ("xy", "theta", "shape")]
+        ok = matches_table2(res) and res["collisions"] == 0
+        label = res["row"] + ("" if p is None else f", profile {p}")
+        table.add_row(label, *cells, str(res["collisions"]), "[green]yes[/]" if ok else "[red]no[/]")
     console.print(table)
     e = r["estimation_rms"]
     console.print(
@@ -200,7 +228,7 @@ def table2(trials: int, estimator: str, json_path: Path | None) -> None:
         f"{r['n_seen_min']} of {r['robots']}."
     )
     if json_path:
-        json_path.write_text(json.dumps({"table": "II", "trials": trials, "rows": [r]}, indent=2) + "\n")
+        json_path.write_text(json.dumps({"table": "II", "trials": trials, "rows": results}, indent=2) + "\n")
         console.print(f"wrote {json_path}")
 
 

@@ -116,6 +116,12 @@ def scenario_from_options(
     help="Write the animation (animation.mp4; animation.gif without ffmpeg).",
 )
 @click.option(
+    "--profile",
+    type=click.Choice(["lab"]),
+    default=None,
+    help="A named set of disturbances (docs/disturbances.md): sensing, link, actuation.",
+)
+@click.option(
     "--mcap",
     "mcap_path",
     type=click.Path(dir_okay=False, path_type=Path),
@@ -140,6 +146,7 @@ def run(
     no_avoidance: bool = False,
     avoidance_method: str | None = None,
     mcap_path: Path | None = None,
+    profile: str | None = None,
 ) -> None:
     """Run SCENARIO (a built-in name or a TOML file) and write trajectory.npz, summary.json and figures.
 
@@ -155,6 +162,10 @@ def run(
         },
         f"{scenario} with command-line options",
     )
+    if profile is not None:
+        from skyherd.sim.profiles import with_profile
+
+        sc = with_profile(sc, profile)
     out = out or Path("runs") / sc.name
     if mcap_path is not None:
         from skyherd.sim.mcap_export import check_export_ready

@@ -118,11 +118,17 @@ def table2_scenario(estimator: str = "camera") -> Scenario:
 
 
 def run_table2(
-    trials: int = 20, estimator: str = "camera", progress: Callable[[int], None] | None = None
+    trials: int = 20,
+    estimator: str = "camera",
+    progress: Callable[[int], None] | None = None,
+    profile: str | None = None,
 ) -> dict[str, Any]:
     """Table II's row averaged over ``trials`` seeded trials (seed k: a new jittered start, new headings,
-    new sensor noise), with the estimator's own accuracy beside it."""
-    base = table2_scenario(estimator)
+    new sensor noise), with the estimator's own accuracy beside it; ``profile`` adds a named set of
+    disturbances (``sim.profiles``)."""
+    from skyherd.sim.profiles import with_profile
+
+    base = with_profile(table2_scenario(estimator), profile)
     summaries = []
     for seed in range(trials):
         summaries.append(Simulation(base.with_overrides(seed=seed)).run().summary)

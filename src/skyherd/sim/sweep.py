@@ -132,7 +132,10 @@ def unstable(gain: float, latency: float, predict: bool = False, duration: float
         return True  # far beyond a stable step response (whose overshoot stays below the step)
     n = err.size
     middle, last = err[n // 3 : 2 * n // 3], err[2 * n // 3 :]
-    return float(np.sqrt(np.mean(last**2))) > float(np.sqrt(np.mean(middle**2)))
+    rms_last = float(np.sqrt(np.mean(last**2)))
+    if rms_last < 1e-9 * STEP:
+        return False  # converged to round-off, where the thirds compare noise
+    return rms_last > float(np.sqrt(np.mean(middle**2)))
 
 
 @dataclass(frozen=True)
