@@ -71,7 +71,7 @@ def run_rows(
                 "trials": trials,
                 "mse": mse,
                 "mse_worst_trial": {k: float(np.max([s["mse"][k] for s in summaries])) for k in mse},
-                "paper": PAPER_TABLE1.get(row.label),
+                "paper": PAPER_TABLE1.get(row.label.split(", profile ")[0]),
                 "collisions": int(sum(s["collisions"] for s in summaries)),
                 "backend": row.scenario.backend,
                 "contacts": (
