@@ -244,11 +244,14 @@ def test_launch_over_ros2_equals_the_in_process_run_and_leaves_nothing(
     from skyherd.cli import cli, processes, run  # noqa: F401  (registers the commands)
 
     common = ["sinusoid", "--robots", "8", "--duration", "12", "--no-figures"]
+    # lock-step: a step's answers are waited for up to 5 wall seconds (the default 0.5 s can run out on a
+    # loaded 2-core machine; then the world goes on with the last commands and the run is no longer exact)
     runner = CliRunner()
     res = runner.invoke(cli, ["run", *common, "--out", str(tmp_path / "run")], catch_exceptions=False)
     assert res.exit_code == 0, res.output
     mcap = tmp_path / "ros.mcap"
-    ros_args = ["launch", *common, "--transport", "ros2", "--out", str(tmp_path / "ros"), "--mcap", str(mcap)]
+    ros_args = ["launch", *common, "--transport", "ros2", "--deadline", "5", "--out", str(tmp_path / "ros")]
+    ros_args += ["--mcap", str(mcap)]
     res = runner.invoke(cli, ros_args, catch_exceptions=False)
     assert res.exit_code == 0, res.output
     a = json.loads((tmp_path / "run" / "summary.json").read_text())
@@ -259,6 +262,7 @@ def test_launch_over_ros2_equals_the_in_process_run_and_leaves_nothing(
     assert b["runtime"]["middleware"].startswith("ros2")
     assert b["runtime"]["ros_domain_id"] == int(ros_domain)
     assert b["runtime"]["leftovers"]["alive_after"] == []
+    assert b["runtime"]["deadline_misses"] == 0
     qa = np.load(tmp_path / "run" / "trajectory.npz")["q"]
     qb = np.load(tmp_path / "ros" / "trajectory.npz")["q"]
     np.testing.assert_allclose(qb, qa, atol=1e-9)

@@ -47,6 +47,8 @@ from skyherd.transport.ros2_topics import Topics
 Array = NDArray[np.float64]
 EPS_T = 1e-6
 """Two stamps closer than this (s) name the same step."""
+RESEND = 0.1
+"""Lock-step: wall seconds before the world sends a step's messages again to whoever has not answered."""
 
 
 def _heading(yaw: Array) -> Array:
@@ -100,10 +102,15 @@ class RosRobot:
         self.neighbours: tuple[float, Array] = (-np.inf, np.empty((0, 2)))
         self.last: Broadcast | None = None
         self.answered = -np.inf
+        self.last_out: Any = None
         self.counters = {"computed": 0, "stopped": 0, "extrapolated": 0, "rejected": 0, "refused": 0}
 
     def _on_odom(self, msg: Any) -> None:
-        self.pose = msgs.pose_of(msg)
+        pose = msgs.pose_of(msg)
+        if abs(pose[0] - self.answered) <= EPS_T and self.last_out is not None:
+            self.pub.publish(self.last_out)  # the world asks again: our answer was lost on the way
+            return
+        self.pose = pose
         self.pose_since = time.monotonic()
         self._answer()
 
@@ -151,7 +158,8 @@ class RosRobot:
         except MessageError:
             self.counters["refused"] += 1  # NaN or inf never reach the base
             return
-        self.pub.publish(out.twist if self.plain_twist else out)
+        self.last_out = out.twist if self.plain_twist else out
+        self.pub.publish(self.last_out)
         self.answered = t
 
     def run(self) -> int:
@@ -192,10 +200,16 @@ class RosAerial:
         self.pose_pub = self.node.create_publisher(PoseStamped, self.topics.aerial_pose, common.COMMANDS)
         self.node.create_subscription(PoseArray, self.topics.detections, self._on_detections, common.COMMANDS)
         self.seq = 0
+        self.last_t = -np.inf
+        self.last_out: list[tuple[Any, Any]] = []
         self.counters = {"broadcasts": 0, "errors": 0}
 
     def _on_detections(self, msg: Any) -> None:
         t, axle, yaw = msgs.poses_of(msg)
+        if t <= self.last_t + EPS_T:
+            for pub, out in self.last_out:  # the world asks again: an answer was lost on the way
+                pub.publish(out)
+            return
         heading = _heading(yaw)
         q = axle + self.sc.robot.offset * heading
         position = self.agent.position.copy()
@@ -207,12 +221,14 @@ class RosAerial:
             return
         b = Broadcast(stamp=t, a=decision.a, a_dot=decision.a_dot, seq=self.seq)
         self.seq += 1
-        self.bcast_pub.publish(msgs.broadcast_msg(b))
-        self.counters["broadcasts"] += 1
+        out = [(self.bcast_pub, msgs.broadcast_msg(b)), (self.pose_pub, msgs.pose_stamped(t, position))]
         if decision.has_estimate:
-            self.est_pub.publish(msgs.ellipse(t, decision.estimate.a))
-        self.des_pub.publish(msgs.ellipse(t, decision.a_des))
-        self.pose_pub.publish(msgs.pose_stamped(t, position))
+            out.append((self.est_pub, msgs.ellipse(t, decision.estimate.a)))
+        out.append((self.des_pub, msgs.ellipse(t, decision.a_des)))
+        for pub, message in out:
+            pub.publish(message)
+        self.counters["broadcasts"] += 1
+        self.last_t, self.last_out = t, out
         self.agent.fly(decision, self.sc.dt)
 
     def run(self) -> int:
@@ -333,16 +349,39 @@ class RosWorld:
             raise TransportError(f"world: after {self.opt.startup:g} s the team is not up on ROS 2")
         self.ros.spin_until(lambda: False, 0.5, lambda: bool(self.stop))  # let the matches settle
 
-    def _publish_team(self, t: float) -> None:
+    def _publish_team(self, t: float) -> list[tuple[Any, Any]]:
+        """Each robot's neighbours and odom at t (published; returned, to be sent again if need be)."""
         q, pose = self.world.q, self.world.poses()
+        tree = cKDTree(q)
+        team = []
         for i in range(self.sc.robots):
-            nb = cKDTree(q).query_ball_point(q[i], self.radius)
-            others = [j for j in nb if j != i]
-            self.nb_pubs[i].publish(msgs.pose_array(t, q[others]))
-        for i in range(self.sc.robots):
+            others = [j for j in tree.query_ball_point(q[i], self.radius) if j != i]
             c = self.cmd.get(i)
             v, omega = (c[1], c[2]) if c is not None else (0.0, 0.0)
-            self.odom_pubs[i].publish(msgs.odometry(t, i, pose[i], v, omega))
+            nb, odom = msgs.pose_array(t, q[others]), msgs.odometry(t, i, pose[i], v, omega)
+            self.nb_pubs[i].publish(nb)
+            self.odom_pubs[i].publish(odom)
+            team.append((nb, odom))
+        return team
+
+    def _resend(self, team: list[tuple[Any, Any]], t: float, live: list[int]) -> None:
+        """Lock-step: the neighbours and odom of t again, to the robots that have not answered yet."""
+        for i in live:
+            c = self.cmd.get(i)
+            if c is None or c[0] < t - EPS_T:
+                self.nb_pubs[i].publish(team[i][0])
+                self.odom_pubs[i].publish(team[i][1])
+
+    def _await(self, done: Any, resend: Any) -> bool:
+        """Lock-step: spin until ``done()``, sending the step's messages again every ``RESEND`` s (a sample
+        lost on the way, at start-up most of all, costs a resend, not the step's deadline); False when the
+        clock's answer window ran out."""
+        end = time.monotonic() + self.clock.answer_window
+        while time.monotonic() < end and not self.stop:
+            if self.ros.spin_until(done, min(RESEND, end - time.monotonic()), lambda: bool(self.stop)):
+                return True
+            resend()
+        return bool(done())
 
     def run(self) -> int:
         self.wait_for_team()
@@ -357,9 +396,12 @@ class RosWorld:
             pose = self.world.poses()
             self.clock_pub.publish(msgs.clock(t))
             order = np.lexsort((pose[:, 1], pose[:, 0]))  # anonymous: sorted by position, no ids
-            self.det_pub.publish(msgs.pose_array(t, pose[order, :2], pose[order, 2]))
+            detections = msgs.pose_array(t, pose[order, :2], pose[order, 2])
+            self.det_pub.publish(detections)
             if self.clock.lockstep:
-                got = self.ros.spin_until(partial(self._aerial_answered, t), self.clock.answer_window, stop)
+                got = self._await(
+                    partial(self._aerial_answered, t), lambda d=detections: self.det_pub.publish(d)
+                )
                 self.deadline_misses += not got
             self._sent_at = time.monotonic()
             self._publish_team(t)
