@@ -1,11 +1,11 @@
-"""Pieces shared by the commands: progress bars and tables."""
+"""Pieces shared by the commands: progress bars, tables, and the options every command applies."""
 
 from __future__ import annotations
 
 import sys
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
 from rich.progress import (
@@ -17,6 +17,9 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 from rich.table import Table
+
+if TYPE_CHECKING:
+    from skyherd.sim.scenario import Scenario
 
 console = Console(width=None if sys.stdout.isatty() else 140)
 """Tables and results go to stdout; when it is not a terminal, tables are laid out 140 columns wide."""
@@ -72,3 +75,23 @@ def mse_table(summary: Mapping[str, Any], title: str) -> Table:
     table.add_row(f"steady state {windows}", *(fmt(summary["mse"][k]) for k in ("xy", "theta", "shape")))
     table.add_row("whole run", *(fmt(summary["mse_whole_run"][k]) for k in ("xy", "theta", "shape")))
     return table
+
+
+def with_command_line(
+    scenario: Scenario,
+    source: str,
+    *,
+    seed: int | None = None,
+    robots: int | None = None,
+    duration: float | None = None,
+    controller: str | None = None,
+    law: str | None = None,
+    v_min: float | None = None,
+    backend: str | None = None,
+    estimator: str | None = None,
+    dt: float | None = None,
+) -> Scenario:
+    """A scenario with the options every command shares applied (None: left as the scenario has it)."""
+    changes = {"seed": seed, "robots": robots, "duration": duration, "controller.form": controller}
+    changes |= {"controller.law": law, "robot.v_min": v_min, "backend": backend, "estimator": estimator}
+    return scenario.override({**changes, "dt": dt}, source)

@@ -26,22 +26,22 @@ def resolve_scenario(
     rate: float | None = None,
 ) -> Any:
     """The scenario with ``skyherd run``'s overrides; ``rate`` (Hz) sets dt = 1 / rate."""
+    from skyherd.cli.common import with_command_line
     from skyherd.errors import ScenarioError
     from skyherd.runtime.common import load_any_scenario
 
     if rate is not None and not rate > 0:
         raise ScenarioError(f"--rate must be positive, got {rate:g}")
-    return load_any_scenario(spec).override(
-        {
-            "seed": seed,
-            "robots": robots,
-            "duration": duration,
-            "controller.form": controller,
-            "controller.law": law,
-            "robot.v_min": v_min,
-            "dt": None if rate is None else 1.0 / rate,
-        },
+    return with_command_line(
+        load_any_scenario(spec),
         f"{spec} with command-line options",
+        seed=seed,
+        robots=robots,
+        duration=duration,
+        controller=controller,
+        law=law,
+        v_min=v_min,
+        dt=None if rate is None else 1.0 / rate,
     )
 
 

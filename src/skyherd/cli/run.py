@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from skyherd.cli import cli
-from skyherd.cli.common import console, fmt, mse_table, progress_bar
+from skyherd.cli.common import console, fmt, mse_table, progress_bar, with_command_line
 from skyherd.sim.artifacts import artifact_count, write_run
 from skyherd.sim.scenario import Scenario, builtin_names, load_scenario
 from skyherd.sim.simulator import Simulation
@@ -26,19 +26,18 @@ def scenario_from_options(
     dt: float | None = None,
 ) -> Scenario:
     """SCENARIO (a built-in name, or a file) with the command line's overrides, validated again."""
-    return load_scenario(spec).override(
-        {
-            "seed": seed,
-            "robots": robots,
-            "duration": duration,
-            "controller.form": controller,
-            "controller.law": law,
-            "robot.v_min": v_min,
-            "backend": backend,
-            "estimator": estimator,
-            "dt": dt,
-        },
+    return with_command_line(
+        load_scenario(spec),
         f"{spec} with command-line options",
+        seed=seed,
+        robots=robots,
+        duration=duration,
+        controller=controller,
+        law=law,
+        v_min=v_min,
+        backend=backend,
+        estimator=estimator,
+        dt=dt,
     )
 
 
