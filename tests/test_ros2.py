@@ -257,12 +257,13 @@ def test_launch_over_ros2_equals_the_in_process_run_and_leaves_nothing(
     a = json.loads((tmp_path / "run" / "summary.json").read_text())
     b = json.loads((tmp_path / "ros" / "summary.json").read_text())
     assert set(a) <= set(b)
+    # a step whose answers did not all come in time makes the run inexact: say so before comparing
+    assert b["runtime"]["deadline_misses"] == 0, b["runtime"]
     for key in ("xy", "theta", "shape"):
         assert b["mse_whole_run"][key] == pytest.approx(a["mse_whole_run"][key], rel=1e-9, abs=1e-15)
     assert b["runtime"]["middleware"].startswith("ros2")
     assert b["runtime"]["ros_domain_id"] == int(ros_domain)
     assert b["runtime"]["leftovers"]["alive_after"] == []
-    assert b["runtime"]["deadline_misses"] == 0
     qa = np.load(tmp_path / "run" / "trajectory.npz")["q"]
     qb = np.load(tmp_path / "ros" / "trajectory.npz")["q"]
     np.testing.assert_allclose(qb, qa, atol=1e-9)
