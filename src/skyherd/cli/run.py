@@ -9,36 +9,8 @@ import click
 from skyherd.cli import cli
 from skyherd.cli.common import console, fmt, mse_table, progress_bar, with_command_line
 from skyherd.sim.artifacts import artifact_count, write_run
-from skyherd.sim.scenario import Scenario, builtin_names, load_scenario
+from skyherd.sim.scenario import builtin_names, load_scenario
 from skyherd.sim.simulator import Simulation
-
-
-def scenario_from_options(
-    spec: str,
-    seed: int | None,
-    robots: int | None,
-    duration: float | None,
-    controller: str | None = None,
-    law: str | None = None,
-    v_min: float | None = None,
-    backend: str | None = None,
-    estimator: str | None = None,
-    dt: float | None = None,
-) -> Scenario:
-    """SCENARIO (a built-in name, or a file) with the command line's overrides, validated again."""
-    return with_command_line(
-        load_scenario(spec),
-        f"{spec} with command-line options",
-        seed=seed,
-        robots=robots,
-        duration=duration,
-        controller=controller,
-        law=law,
-        v_min=v_min,
-        backend=backend,
-        estimator=estimator,
-        dt=dt,
-    )
 
 
 @cli.command()
@@ -152,7 +124,18 @@ def run(
     Built-in scenarios: sinusoid (25 robots, the paper's time-varying trajectory) and waypoints (4 robots,
     the paper's two way-points).
     """
-    sc = scenario_from_options(scenario, seed, robots, duration, controller, law, v_min, backend, estimator)
+    sc = with_command_line(
+        load_scenario(scenario),
+        f"{scenario} with command-line options",
+        seed=seed,
+        robots=robots,
+        duration=duration,
+        controller=controller,
+        law=law,
+        v_min=v_min,
+        backend=backend,
+        estimator=estimator,
+    )
     sc = sc.override(
         {
             "physics.render_camera": True if render_camera else None,
