@@ -17,7 +17,7 @@ import numpy as np
 import psutil
 import pytest
 
-from skyherd.sim import stress
+from skyherd.sim import campaign, stress
 
 BIN = Path(sys.executable).parent
 SKYHERD = [sys.executable, "-m", "skyherd"]
@@ -182,7 +182,7 @@ def test_a_scheduler_that_does_not_answer_is_one_clear_error() -> None:
 
     port = _free_port()  # nothing listens there
     with pytest.raises(ConfigurationError, match=rf"--scheduler tcp://127.0.0.1:{port}: no Dask scheduler"):
-        with stress.dask_client(scheduler=f"tcp://127.0.0.1:{port}", connect_timeout=1.0):
+        with campaign.dask_client(scheduler=f"tcp://127.0.0.1:{port}", connect_timeout=1.0):
             pass
 
 

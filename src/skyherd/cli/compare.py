@@ -8,9 +8,10 @@ import click
 from rich.table import Table
 
 from skyherd.cli import cli
-from skyherd.cli.common import WritablePath, console, fmt, progress_bar
+from skyherd.cli.common import FiniteFloat, WritablePath, console, fmt, progress_bar, team_sizes
 from skyherd.sim.artifacts import write_json
 from skyherd.sim.compare import FORMS, compare_forms
+from skyherd.sim.planning_compare import METHODS, SCENARIOS
 
 
 @cli.group()
@@ -59,3 +60,135 @@ def forms(trials: int, json_path: Path | None) -> None:
     console.print(table)
     if json_path:
         write_json(json_path, res)
+
+
+@compare.command("planning")
+@click.option(
+    "--scenarios",
+    default=",".join(SCENARIOS),
+    show_default=True,
+    help='Planning scenarios ([trajectory] kind = "plan"), comma-separated: built-in names or TOML files.',
+)
+@click.option("--robots", default="25,100", show_default=True, help="Team sizes, comma-separated.")
+@click.option(
+    "--trials",
+    type=click.IntRange(min=1),
+    default=100,
+    show_default=True,
+    help="Seeds per scenario and team size (each seed its own map, start and random streams).",
+)
+@click.option(
+    "--methods",
+    default=",".join(METHODS),
+    show_default=True,
+    help="abstraction (the planner in the abstract space), rigid (the same planner, shape fixed: a rigid "
+    "virtual structure), per-robot (each robot to its own goal slot with local avoidance).",
+)
+@click.option(
+    "--duration",
+    type=FiniteFloat(min=0, min_open=True),
+    default=None,
+    help="Longest run, s (overrides the scenarios; a run stops once the goal is held metrics.settle s).",
+)
+@click.option("--first-seed", type=click.IntRange(min=0), default=0, show_default=True)
+@click.option(
+    "--jobs",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Dask workers of the cluster started here; the trials are seeded, so the results do not "
+    "depend on it.",
+)
+@click.option("--scheduler", default=None, metavar="tcp://HOST:PORT", help="A running Dask scheduler.")
+@click.option(
+    "--checkpoint",
+    type=WritablePath(),
+    default=None,
+    help="Append each finished trial to this JSON-lines file and skip those already in it "
+    "[default: FILE.trials.jsonl beside --json].",
+)
+@click.option("--json", "json_path", type=WritablePath(), default=None, help="Write trials and rows as JSON.")
+def planning(
+    scenarios: str,
+    robots: str,
+    trials: int,
+    methods: str,
+    duration: float | None,
+    first_seed: int,
+    jobs: int,
+    scheduler: str | None,
+    checkpoint: Path | None,
+    json_path: Path | None,
+) -> None:
+    """Planning in the abstract space against a rigid formation and per-robot navigation, on the same seeded
+    maps and starts: success, time to goal, contacts, path lengths, plan times and replans."""
+    from skyherd.sim.budget import check_budget
+    from skyherd.sim.planning_compare import aggregate_planning, method_scenario, run_planning_campaign
+
+    names = tuple(s for s in scenarios.split(",") if s)
+    if not names:
+        raise click.BadParameter("no scenario given", param_hint="--scenarios")
+    method_list = tuple(m for m in methods.split(",") if m)
+    bad = [m for m in method_list if m not in METHODS]
+    if bad or not method_list:
+        raise click.BadParameter(
+            f"unknown method(s) {', '.join(bad)}; choose from {', '.join(METHODS)}", param_hint="--methods"
+        )
+    sizes = team_sizes(robots)
+    for name in names:  # every scenario a planning scenario, every size within the budget, before any runs
+        for n in sizes:
+            sc = method_scenario(name, n, first_seed, method_list[0], duration)
+            check_budget(sc, record_every=max(1, sc.steps), animation=False, what=f"{name} with {n} robots")
+    if checkpoint is None and json_path is not None:
+        checkpoint = json_path.with_suffix(".trials.jsonl")
+    if checkpoint is not None:
+        console.print(f"finished trials are kept in {checkpoint} (rerun the same command to resume)")
+    total = len(names) * len(sizes) * trials * len(method_list)
+    with progress_bar("planning trials", total) as advance:
+        results = run_planning_campaign(
+            names, sizes, trials, method_list, duration, advance, jobs, checkpoint, scheduler, first_seed
+        )
+    rows = aggregate_planning(results)
+    table = Table(
+        title=f"planning: {trials} seed(s) from {first_seed}, same maps and starts for every method"
+    )
+    for col in (
+        "scenario",
+        "N",
+        "method",
+        "success",
+        "with contacts",
+        "collisions",
+        "obstacle contacts",
+        "time to goal (median / max, s)",
+        "path (robots / mean, m)",
+        "plan time (median / max, s)",
+        "replans",
+    ):
+        table.add_column(col)
+    for r in rows:
+        rate = (
+            "-"
+            if r["success_rate"] is None
+            else f"{r['successes']}/{r['trials']} ({100 * r['success_rate']:.0f}%)"
+        )
+        table.add_row(
+            r["scenario"],
+            str(r["N"]),
+            r["method"],
+            rate + (f", {r['no_map']} no map" if r["no_map"] else ""),
+            str(r["trials_with_contacts"]),
+            str(r["collisions"]),
+            str(r["obstacle_contacts"]),
+            f"{fmt(r['time_to_goal_median'], 1)} / {fmt(r['time_to_goal_max'], 1)}",
+            f"{fmt(r['path_length_mean'], 1)} / {fmt(r['team_path_length_mean'], 1)}",
+            f"{fmt(r['plan_time_median'], 2)} / {fmt(r['plan_time_max'], 2)}",
+            str(r["replans"]),
+        )
+    console.print(table)
+    for r in rows:
+        for why, count in r["failures"].items():
+            console.print(f"  {r['scenario']} N={r['N']} {r['method']}: {count} x {why}")
+    if json_path:
+        write_json(json_path, {"trials": results, "rows": rows})
+        console.print(f"wrote {json_path}")

@@ -18,20 +18,18 @@ from __future__ import annotations
 
 import hashlib
 import json
-import logging
 import warnings
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
-from functools import cache
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from skyherd.aerial.admissible import admissible_min
-from skyherd.errors import ConfigurationError, ScenarioError, ShapeRaisedWarning
+from skyherd.errors import ScenarioError, ShapeRaisedWarning
 from skyherd.sim import jam
-from skyherd.sim.scenario import Scenario, SinusoidSection, load_scenario
+from skyherd.sim.campaign import package_version, run_trials, trial_base
+from skyherd.sim.scenario import Scenario, SinusoidSection
 from skyherd.sim.simulator import Simulation
 
 MODES = ("triads", "none", "repulsion", "separation+comp")
@@ -55,7 +53,7 @@ def trial_scenario(
     """The scenario of one stress trial and the sinusoid's shape scale (``stress_trial``)."""
     if mode not in MODES:
         raise ScenarioError(f"mode must be one of {MODES}, got {mode!r}")
-    base = _base_scenario(scenario)
+    base = trial_base(scenario)
     changes: dict[str, Any] = {
         "robots": n,
         "seed": seed,
@@ -76,19 +74,6 @@ def trial_scenario(
         if scale > 1.0 and base.start.kind == "grid":
             changes["start.spacing"] = base.start.spacing * float(np.sqrt(scale * base.robots / n))
     return base.override(changes, f"{scenario} stress trial"), scale
-
-
-def _base_scenario(spec: str) -> Scenario:
-    """A trial's scenario as loaded; parsed once per process and version of the file (a worker that
-    outlives one campaign reads a scenario file again once it changed)."""
-    path = Path(spec)
-    stamp = (path.stat().st_mtime_ns, path.stat().st_size) if path.is_file() else None
-    return _parsed(spec, stamp)
-
-
-@cache
-def _parsed(spec: str, stamp: tuple[int, int] | None) -> Scenario:
-    return load_scenario(spec)
 
 
 def stress_trial(
@@ -207,14 +192,7 @@ def ratio_reason(rows: list[dict[str, Any]], scenario: str, n: int) -> str | Non
 
 
 def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("skyherd")
-    except PackageNotFoundError:  # pragma: no cover - running from a source tree that was not installed
-        from skyherd import __version__
-
-        return __version__
+    return package_version()
 
 
 def _trial_key(args: tuple[Any, ...]) -> str:
@@ -228,65 +206,6 @@ def _trial_key(args: tuple[Any, ...]) -> str:
     return json.dumps(
         {"trial": list(args), "scenario": digest, "version": _version(), "fields": RESULT_FIELDS}
     )
-
-
-def _load_checkpoint(path: Path) -> dict[str, dict[str, Any]]:
-    """Finished trials of an earlier, interrupted run: key -> result (a torn last line is ignored)."""
-    done: dict[str, dict[str, Any]] = {}
-    if not path.exists():
-        return done
-    try:
-        text = path.read_text(encoding="utf-8", errors="replace")
-    except OSError as err:
-        raise ConfigurationError(f"--checkpoint {path}: cannot be read ({err.strerror})") from None
-    for line in text.splitlines():
-        try:
-            rec = json.loads(line)
-            done[rec["key"]] = rec["result"]
-        except (json.JSONDecodeError, KeyError, TypeError):
-            continue
-    return done
-
-
-@contextmanager
-def dask_client(jobs: int = 1, scheduler: str | None = None, connect_timeout: float = 10.0) -> Iterator[Any]:
-    """A Dask client: of the cluster at ``scheduler`` (``tcp://HOST:PORT``), or of a cluster started here
-    and closed on exit (one worker thread in this process for ``jobs = 1``, else ``jobs`` single-threaded
-    worker processes on this machine)."""
-    import distributed
-
-    dask: Any = distributed  # untyped: called through Any
-
-    if scheduler is not None:
-        try:
-            client = dask.Client(scheduler, timeout=f"{connect_timeout}s")
-        except (OSError, TimeoutError) as err:
-            raise ConfigurationError(f"--scheduler {scheduler}: no Dask scheduler answers ({err})") from None
-        try:
-            yield client
-        finally:
-            client.close()
-        return
-    where = {"host": "127.0.0.1"} if jobs > 1 else {}  # worker processes talk over loopback only
-    try:
-        cluster = dask.LocalCluster(
-            n_workers=jobs,
-            threads_per_worker=1,
-            processes=jobs > 1,
-            dashboard_address="127.0.0.1:0",  # its HTTP server on loopback, on a free port
-            silence_logs=logging.ERROR,
-            **where,
-        )
-    except RuntimeError as err:
-        raise ConfigurationError(f"the local Dask cluster ({jobs} worker(s)) did not start: {err}") from None
-    try:
-        client = dask.Client(cluster)
-        try:
-            yield client
-        finally:
-            client.close()
-    finally:
-        cluster.close()
 
 
 def run_stress(
@@ -304,7 +223,7 @@ def run_stress(
     first_seed: int = 0,
 ) -> list[dict[str, Any]]:
     """Every (scenario, N, seed, mode) trial; seeds ``first_seed`` .. ``first_seed + trials - 1``, planned
-    seed by seed, run on Dask (``dask_client``).
+    seed by seed, run on Dask (``sim.campaign.run_trials``).
 
     Each trial is seeded, so the results (returned in the plan's order) are the same for any number of
     workers and any cluster. With ``checkpoint``, every finished trial is appended to that file (one JSON
@@ -321,42 +240,13 @@ def run_stress(
         for mode in modes
     ]
     keys = [_trial_key(args) for args in plan]
-    done = _load_checkpoint(checkpoint) if checkpoint is not None else {}
-    results: list[dict[str, Any] | None] = [done.get(key) for key in keys]
-    todo = [i for i, r in enumerate(results) if r is None]
-    if progress is not None and len(todo) < len(plan):
-        progress(len(plan) - len(todo))
-    if not todo:
-        return [r for r in results if r is not None]
-    sink = checkpoint.open("a", encoding="utf-8") if checkpoint is not None else None
-
-    def finish(i: int, result: dict[str, Any]) -> None:
-        results[i] = result
-        if sink is not None:
-            sink.write(json.dumps({"key": keys[i], "result": result}) + "\n")
-            sink.flush()
-        if progress is not None:
-            progress(1)
-
-    try:
-        import distributed
-
-        as_completed: Any = distributed.as_completed
-        with dask_client(jobs, scheduler) as client:
-            futures = []
-            index = {}
-            for i in todo:
-                key = "stress-" + hashlib.sha256(keys[i].encode()).hexdigest()[:24]
-                fut = client.submit(stress_trial, *plan[i], key=key, pure=False)
-                futures.append(fut)
-                index[fut.key] = i
-            try:
-                for fut in as_completed(futures):
-                    finish(index[fut.key], fut.result())
-            except BaseException:
-                client.cancel(futures)
-                raise
-    finally:
-        if sink is not None:
-            sink.close()
-    return [r for r in results if r is not None]
+    return run_trials(
+        stress_trial,
+        plan,
+        keys,
+        prefix="stress",
+        progress=progress,
+        jobs=jobs,
+        checkpoint=checkpoint,
+        scheduler=scheduler,
+    )
