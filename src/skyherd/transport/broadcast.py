@@ -20,6 +20,7 @@ offset    type   field
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass, field
 
@@ -62,7 +63,7 @@ class Broadcast:
             raise MessageError(f"not a skyherd broadcast (magic {magic!r})")
         if version != VERSION:
             raise MessageError(f"unsupported broadcast version {version} (this build reads {VERSION})")
-        arr = np.array(vals)
-        if not np.all(np.isfinite(arr)) or not np.isfinite(stamp):
+        if not all(map(math.isfinite, vals)) or not math.isfinite(stamp):
             raise MessageError("broadcast carries non-finite values")
+        arr = np.array(vals)
         return cls(stamp=stamp, seq=seq, a=arr[:5], a_dot=arr[5:])

@@ -76,6 +76,7 @@ offset    type    field
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass, field
 
@@ -109,6 +110,11 @@ def _header(data: bytes, magic: bytes, name: str, minimum: int) -> None:
     version = struct.unpack_from("<H", data, 4)[0]
     if version != VERSION:
         raise MessageError(f"unsupported {name} version {version} (this build reads {VERSION})")
+
+
+def _all_finite(*values: float) -> bool:
+    """Every scalar finite (math.isfinite: a fraction of a numpy call's cost)."""
+    return all(map(math.isfinite, values))
 
 
 def _finite(name: str, *values: ArrayLike) -> None:
@@ -158,10 +164,12 @@ class Pose:
                 f"a pose message with {m} neighbours is {POSE_HEADER + 16 * m} bytes, got {len(data)}"
             )
         nb = np.frombuffer(data, dtype="<f8", offset=POSE_HEADER).reshape(m, 2).astype(float)
-        q, h = np.array([qx, qy]), np.array([c, s])
-        _finite("pose", stamp, q, h, nb)
-        if abs(np.hypot(c, s) - 1.0) > 1e-6:
+        # scalars checked with math, the neighbours in one call: this runs for every robot every step
+        if not (_all_finite(stamp, qx, qy, c, s) and (m == 0 or bool(np.isfinite(nb).all()))):
+            raise MessageError("pose message carries non-finite values")
+        if abs(math.hypot(c, s) - 1.0) > 1e-6:
             raise MessageError("pose message's heading is not a unit vector")
+        q, h = np.array([qx, qy]), np.array([c, s])
         return cls(stamp=stamp, step=step, robot=robot, q=q, heading=h, neighbours=nb, bcast_seq=seq)
 
 
@@ -209,7 +217,8 @@ class Wheels:
         (_, _, flags, stamp, step, robot, _, seq, left, right, utx, uty, uhx, uhy, sent_at) = _WHEELS.unpack(
             data
         )
-        _finite("wheels", stamp, left, right, utx, uty, uhx, uhy, sent_at)
+        if not _all_finite(stamp, left, right, utx, uty, uhx, uhy, sent_at):
+            raise MessageError("wheels message carries non-finite values")
         return cls(
             stamp=stamp,
             step=step,
