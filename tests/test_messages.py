@@ -343,3 +343,30 @@ def test_decide_adds_avoidance_from_the_robots_own_view():
     np.testing.assert_allclose(cmd.u_hat, stacked.u_hat[0], atol=1e-12)
     np.testing.assert_allclose(cmd.u_tilde, stacked.u_tilde[0], atol=1e-12)
     assert float(cmd.left) == pytest.approx(float(stacked.left[0]), abs=1e-12)
+
+
+@given(
+    field=st.integers(min_value=0, max_value=4 + 2 * 3 - 1),
+    bad=st.sampled_from([float("nan"), float("inf"), -float("inf")]),
+)
+def test_a_pose_with_any_non_finite_number_is_refused(field: int, bad: float) -> None:
+    """Every float of a pose (stamp, q, heading, each neighbour coordinate) is checked, whichever it is."""
+    nb = np.arange(6.0).reshape(3, 2)
+    values = [0.5, 1.0, 2.0, 0.6, 0.8, *nb.ravel()]
+    values[field] = bad
+    stamp, qx, qy, c, s, *rest = values
+    msg = Pose(
+        stamp=stamp,
+        step=1,
+        robot=0,
+        q=np.array([qx, qy]),
+        heading=np.array([c, s]),
+        neighbours=np.array(rest).reshape(3, 2),
+    )
+    with pytest.raises(MessageError, match=r"non-finite|unit vector"):
+        Pose.from_bytes(msg.to_bytes())
+    good = Pose(
+        stamp=0.5, step=1, robot=0, q=np.array([1.0, 2.0]), heading=np.array([0.6, 0.8]), neighbours=nb
+    )
+    back = Pose.from_bytes(good.to_bytes())
+    assert np.array_equal(back.neighbours, nb) and back.stamp == 0.5
