@@ -181,3 +181,25 @@ def test_the_command_prints_the_table_and_writes_the_json(tmp_path: Path) -> Non
     assert "1/1 (100%)" in res.output
     data = json.loads(out_json.read_text())
     assert data["rows"][0]["successes"] == 1 and data["trials"][0]["seed"] == 0
+    png = out_json.with_suffix(".png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_figure_draws_one_panel_per_scenario_and_size_and_a_bar_per_method() -> None:
+    from skyherd.viz.compare_figures import figure_planning_compare
+
+    trials = [
+        _row("abstraction", scenario="corridor"),
+        _row("rigid", scenario="corridor", success=False, reached=False),
+        _row("abstraction", scenario="forest", N=100, success=False, collisions=2),
+        _row("abstraction", scenario="forest", N=100, seed=1),
+    ]
+    fig = figure_planning_compare(aggregate_planning(trials))
+    axes = fig.axes
+    assert len(axes) == 4  # 2 sizes x 2 scenarios
+    heights = {ax.get_title(): sorted(p.get_height() for p in ax.patches) for ax in axes}
+    assert heights["corridor, 9 robots"] == [0.0, 100.0]
+    assert heights["forest, 100 robots"] == [50.0]
+    assert heights["corridor, 100 robots"] == [] and heights["forest, 9 robots"] == []
+    texts = " ".join(t.get_text() for ax in axes for t in ax.texts)
+    assert "1 with contacts" in texts and "not run" in texts

@@ -108,6 +108,13 @@ def forms(trials: int, json_path: Path | None) -> None:
     "[default: FILE.trials.jsonl beside --json].",
 )
 @click.option("--json", "json_path", type=WritablePath(), default=None, help="Write trials and rows as JSON.")
+@click.option(
+    "--figure",
+    "figure_path",
+    type=WritablePath(),
+    default=None,
+    help="Draw the success rates, times and contacts as a PNG [default: beside --json].",
+)
 def planning(
     scenarios: str,
     robots: str,
@@ -119,6 +126,7 @@ def planning(
     scheduler: str | None,
     checkpoint: Path | None,
     json_path: Path | None,
+    figure_path: Path | None = None,
 ) -> None:
     """Planning in the abstract space against a rigid formation and per-robot navigation, on the same seeded
     maps and starts: success, time to goal, contacts, path lengths, plan times and replans."""
@@ -173,7 +181,7 @@ def planning(
             else f"{r['successes']}/{r['trials']} ({100 * r['success_rate']:.0f}%)"
         )
         table.add_row(
-            r["scenario"],
+            Path(r["scenario"]).stem if r["scenario"].endswith(".toml") else r["scenario"],
             str(r["N"]),
             r["method"],
             rate + (f", {r['no_map']} no map" if r["no_map"] else ""),
@@ -192,3 +200,10 @@ def planning(
     if json_path:
         write_json(json_path, {"trials": results, "rows": rows})
         console.print(f"wrote {json_path}")
+    if figure_path is None and json_path is not None:
+        figure_path = json_path.with_suffix(".png")
+    if figure_path is not None:
+        from skyherd.viz.compare_figures import plot_planning_compare
+
+        plot_planning_compare(rows, figure_path)
+        console.print(f"wrote {figure_path}")
