@@ -149,8 +149,10 @@ def test_only_planning_scenarios_and_known_methods_are_compared(tmp_path: Path) 
         method_scenario("sinusoid", 25, 0, "abstraction")
     with pytest.raises(ScenarioError, match="method must be one of abstraction, rigid, per-robot"):
         method_scenario(_gap(tmp_path, 2.0), 9, 0, "teleport")
-    sc = method_scenario(_gap(tmp_path, 2.0), 12, 3, "rigid", 50.0)
-    assert (sc.robots, sc.seed, sc.duration, sc.trajectory.rigid) == (12, 3, 50.0, True)  # type: ignore[union-attr]
+    sc = method_scenario(_gap(tmp_path, 2.0), 12, 3, "rigid", 50.0, 1.5)
+    tr = sc.trajectory
+    assert (sc.robots, sc.seed, sc.duration, tr.rigid, tr.time_limit) == (12, 3, 50.0, True, 1.5)  # type: ignore[union-attr]
+    assert method_scenario(_gap(tmp_path, 2.0), 12, 3, "abstraction").trajectory.time_limit == 1.0  # type: ignore[union-attr]
     runner = CliRunner()
     out = runner.invoke(cli, ["compare", "planning", "--scenarios", "sinusoid", "--trials", "1"])
     assert out.exit_code == 2 and 'kind = "plan"' in out.output

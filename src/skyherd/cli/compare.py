@@ -90,6 +90,12 @@ def forms(trials: int, json_path: Path | None) -> None:
     default=None,
     help="Longest run, s (overrides the scenarios; a run stops once the goal is held metrics.settle s).",
 )
+@click.option(
+    "--time-limit",
+    type=FiniteFloat(min=0, min_open=True),
+    default=None,
+    help="Each plan attempt's budget, s, for every method (overrides trajectory.time_limit).",
+)
 @click.option("--first-seed", type=click.IntRange(min=0), default=0, show_default=True)
 @click.option(
     "--jobs",
@@ -121,6 +127,7 @@ def planning(
     trials: int,
     methods: str,
     duration: float | None,
+    time_limit: float | None,
     first_seed: int,
     jobs: int,
     scheduler: str | None,
@@ -145,7 +152,7 @@ def planning(
     sizes = team_sizes(robots)
     for name in names:  # every scenario a planning scenario, every size within the budget, before any runs
         for n in sizes:
-            sc = method_scenario(name, n, first_seed, method_list[0], duration)
+            sc = method_scenario(name, n, first_seed, method_list[0], duration, time_limit)
             check_budget(sc, record_every=max(1, sc.steps), animation=False, what=f"{name} with {n} robots")
     if checkpoint is None and json_path is not None:
         checkpoint = json_path.with_suffix(".trials.jsonl")
@@ -154,7 +161,17 @@ def planning(
     total = len(names) * len(sizes) * trials * len(method_list)
     with progress_bar("planning trials", total) as advance:
         results = run_planning_campaign(
-            names, sizes, trials, method_list, duration, advance, jobs, checkpoint, scheduler, first_seed
+            names,
+            sizes,
+            trials,
+            method_list,
+            duration,
+            advance,
+            jobs,
+            checkpoint,
+            scheduler,
+            first_seed,
+            time_limit,
         )
     rows = aggregate_planning(results)
     table = Table(

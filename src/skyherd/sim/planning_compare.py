@@ -47,9 +47,17 @@ RESULT_FIELDS = 1
 """Version of a trial's result fields, part of a checkpoint's key."""
 
 
-def method_scenario(scenario: str, n: int, seed: int, method: str, duration: float | None = None) -> Scenario:
+def method_scenario(
+    scenario: str,
+    n: int,
+    seed: int,
+    method: str,
+    duration: float | None = None,
+    time_limit: float | None = None,
+) -> Scenario:
     """The scenario of one trial: ``scenario`` with n robots and ``seed`` (its map, start and every random
-    stream), for ``method`` (``rigid`` sets ``trajectory.rigid``)."""
+    stream), for ``method`` (``rigid`` sets ``trajectory.rigid``); ``time_limit`` (s), if given, is every
+    plan attempt's budget (``trajectory.time_limit``) whatever the method."""
     if method not in METHODS:
         raise ScenarioError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     base = trial_base(scenario)
@@ -63,6 +71,7 @@ def method_scenario(scenario: str, n: int, seed: int, method: str, duration: flo
         "seed": seed,
         "duration": duration,
         "trajectory.rigid": method == "rigid",
+        "trajectory.time_limit": time_limit,
     }
     return base.override(changes, f"{scenario} planning trial ({method})")
 
@@ -155,13 +164,18 @@ def abstract_trial(sc: Scenario, progress: Callable[[int], None] | None = None) 
 
 
 def planning_trial(
-    scenario: str, n: int, seed: int, method: str, duration: float | None = None
+    scenario: str,
+    n: int,
+    seed: int,
+    method: str,
+    duration: float | None = None,
+    time_limit: float | None = None,
 ) -> dict[str, Any]:
     """One seeded trial of ``method`` on ``scenario`` with n robots (its result row)."""
     wall0 = time.perf_counter()
     head = {"scenario": scenario, "N": n, "seed": seed, "method": method}
     try:
-        sc = method_scenario(scenario, n, seed, method, duration)
+        sc = method_scenario(scenario, n, seed, method, duration, time_limit)
     except ScenarioError as err:  # e.g. this seed's random map does not fit the region
         return head | _failed(trial_base(scenario), str(err), time.perf_counter() - wall0, "no map")
     if method == "per-robot":
@@ -199,11 +213,12 @@ def run_planning_campaign(
     checkpoint: Path | None = None,
     scheduler: str | None = None,
     first_seed: int = 0,
+    time_limit: float | None = None,
 ) -> list[dict[str, Any]]:
     """Every (seed, scenario, N, method) trial, seed by seed (an interrupted campaign holds the same seeds
     for every scenario, size and method), on Dask; results in that order."""
     plan = [
-        (scenario, n, seed, method, duration)
+        (scenario, n, seed, method, duration, time_limit)
         for seed in range(first_seed, first_seed + trials)
         for scenario in scenarios
         for n in sizes
