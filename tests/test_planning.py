@@ -17,11 +17,11 @@ from skyherd.abstraction.ellipse import to_covariance
 from skyherd.abstraction.field import sigma_dot, velocity_field
 from skyherd.abstraction.phi import abstract_state
 from skyherd.aerial.controller import covariance_to_a_dot
-from skyherd.aerial.planning import Plan, TeamModel, check_plan, deformations, goal_reached
+from skyherd.aerial.planning import AbstractPlanner, Plan, TeamModel, check_plan, deformations, goal_reached
 from skyherd.errors import ScenarioError
 from skyherd.model.obstacles import ObstacleMap
-from skyherd.sim.compose import build_plan, initial_poses
-from skyherd.sim.scenario import parse_scenario
+from skyherd.sim.compose import build_obstacles, build_plan, goal_state, initial_poses, plan_config
+from skyherd.sim.scenario import load_scenario, parse_scenario
 
 
 def random_path(rng: np.random.Generator, k: int = 4) -> Plan:
@@ -227,3 +227,110 @@ def test_plan_section_is_validated() -> None:
         parse_scenario({**GAP, "trajectory": {"kind": "plan", "goal": [1, 2, 3, -1, 1]}})
     with pytest.raises(ScenarioError, match=r"trajectory\.speed"):
         parse_scenario({**GAP, "trajectory": {**GAP["trajectory"], "speed": 2.0}})
+
+
+def _reference_points(sc: object) -> np.ndarray:
+    pose = initial_poses(sc)  # type: ignore[arg-type]
+    return pose[:, :2] + 0.05 * np.column_stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])])
+
+
+def _long_axis(a: np.ndarray) -> float:
+    """Direction of the ellipse's major axis, mod pi."""
+    return float((a[2] + (0.0 if a[3] >= a[4] else np.pi / 2)) % np.pi)
+
+
+def _mod_pi(x: float) -> float:
+    return abs((x + np.pi / 2) % np.pi - np.pi / 2)
+
+
+@pytest.fixture(scope="module")
+def doors_plan() -> tuple[object, object]:
+    sc = load_scenario("doors")
+    return sc, build_plan(sc)
+
+
+def test_doors_plan_turns_between_the_doors_and_is_valid(doors_plan: tuple[object, object]) -> None:
+    """The whole first plan of ``doors`` (not only to the first exit, where the run plans again): valid by
+    check_plan (dM/dt = A M integrated from the start team); the mean passes through both gaps, the team
+    squeezed at each, its shape's axes a quarter turn apart at the two: the team turned between them."""
+    sc, traj = doors_plan
+    plan = traj.plan  # type: ignore[attr-defined]
+    obstacles = traj.planner.obstacles  # type: ignore[attr-defined]
+    res = check_plan(plan, TeamModel(_reference_points(sc)), obstacles, 0.2, 0.05, 0.45)
+    assert res.ok, res.reason
+    assert len(obstacles.gaps) == 2
+    axes, normals = [], []
+    for x, y, _w, _t, psi in obstacles.gaps:
+        k = int(np.argmin(np.hypot(plan.states[:, 0] - x, plan.states[:, 1] - y)))
+        a = plan.states[k]
+        assert np.hypot(a[0] - x, a[1] - y) < 0.1  # the mean passes through the gap
+        assert max(a[3], a[4]) / min(a[3], a[4]) > 2  # squeezed to pass it
+        axes.append(_long_axis(a))
+        normals.append(psi)
+    # the doors' normals are a quarter turn apart, and so is the team's shape at them
+    assert abs(_mod_pi(normals[0] - normals[1]) - np.pi / 2) < 1e-2
+    assert abs(_mod_pi(axes[0] - axes[1]) - np.pi / 2) < 0.2
+    assert np.allclose(plan.states[-1, :2], goal_state(sc)[:2])  # type: ignore[arg-type, index]
+
+
+def test_contract_turn_stretch_is_valid_for_the_field_moved_robots(doors_plan: tuple[object, object]) -> None:
+    """From the team as predicted at the first door's exit (a file), the plan contracts it in place to a
+    nearly round shape, turns it a quarter turn there and stretches it along the second door's normal; the
+    robots moved by Eq. 11's field along that plan (RK4, not the planner's prediction) stay clear of every
+    wall (shapely, per robot) and of each other (pdist) up to the second door's exit."""
+    sc, traj = doors_plan
+    first = traj.plan  # type: ignore[attr-defined]
+    planner = traj.planner  # type: ignore[attr-defined]
+    q0 = _reference_points(sc)
+    ts, states = first.sample(first.times[0], 0.1, first.commit)
+    mus, sig = (
+        np.array([to_covariance(s)[0] for s in states]),
+        np.array([to_covariance(s)[1] for s in states]),
+    )
+    team0 = TeamModel(q0)
+    m = deformations(mus, sig)[-1] @ team0.symmetric_map(sig[0])
+    q_exit = team0.predict(mus[-1], m)
+    a_exit = abstract_state(q_exit)
+    assert max(a_exit[3], a_exit[4]) / min(a_exit[3], a_exit[4]) > 3  # elongated at the exit
+    plan, _ = planner.plan(q_exit, float(ts[-1]), seed=1)
+    assert plan.commit is not None
+    head = plan.states[plan.times <= plan.commit]
+    ratio = np.maximum(head[:, 3], head[:, 4]) / np.minimum(head[:, 3], head[:, 4])
+    turning = np.flatnonzero(np.abs(np.diff(head[:, 2])) > 1e-6)
+    assert turning.size, "no turn"
+    # every turn happens nearly round, and the team turns by about a quarter turn
+    assert ratio[turning].max() < 1.1
+    assert abs(_mod_pi(_long_axis(head[-1]) - _long_axis(head[0])) - np.pi / 2) < 0.3
+    # the robots moved by the field, not the prediction, up to the second exit
+    cut = Plan(plan.times[plan.times <= plan.commit], head)
+    t_sim, q = simulate_field(q_exit, cut, 0.5)
+    walls = shapely.union_all(list(planner.obstacles.polygons))
+    for k in range(0, len(t_sim), max(1, len(t_sim) // 300)):
+        d = shapely.distance(walls, shapely.points(q[k]))
+        assert d.min() >= 0.2 and not walls.contains(shapely.points(q[k])).any(), t_sim[k]
+        assert pdist(q[k]).min() >= 0.45 - 1e-3, t_sim[k]
+
+
+def test_corridor_passage_shape_for_100_robots() -> None:
+    """The 10 x 10 grid's passage through the corridor's gap: a shear and stretch of the observed team that
+    keeps every pair of its robots the separation apart and every robot's disc (with the margin) inside the
+    opening, admissible, within the derived s_max."""
+    sc = load_scenario("corridor").with_overrides(robots=100)
+    q = _reference_points(sc)
+    planner = AbstractPlanner(build_obstacles(sc), plan_config(sc))
+    team = TeamModel(q)
+    planner.s_max = planner.derived_s_max(team, np.array(planner.config.goal))
+    gap = planner.obstacles.gaps[0]
+    entry, exit_ = planner.passage(team, gap, abstract_state(q))
+    m = team.symmetric_map(to_covariance(entry)[1])
+    assert np.allclose(m, m.T) and np.all(np.linalg.eigvalsh(m) > 0)
+    pts = team.predict(entry[:2], m)
+    assert pdist(pts).min() >= 0.5
+    x, y, width, _t, psi = gap
+    across = (pts - [x, y]) @ np.array([-np.sin(psi), np.cos(psi)])
+    assert np.abs(across).max() + 0.2 + 0.1 <= width / 2
+    assert width < np.ptp(q[:, 1])  # narrower than the team at the start
+    assert entry[3] <= planner.s_max and np.sqrt(entry[3] * entry[4]) >= 100 * 0.225**2 / (
+        4 * np.pi / (2 * np.sqrt(3))
+    )
+    assert np.allclose(entry[3:], exit_[3:])

@@ -29,11 +29,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import expm
 from scipy.spatial import cKDTree
 
 from skyherd.abstraction.ellipse import from_covariance, nearest_representative, rotation, to_covariance
-from skyherd.abstraction.field import solve_symmetric_lyapunov
 from skyherd.abstraction.phi import abstract_state, team_statistics
 from skyherd.aerial.admissible import admissible_min
 from skyherd.aerial.controller import fastest_robot_speed
@@ -44,7 +42,21 @@ from skyherd.model.obstacles import ObstacleMap
 Array = NDArray[np.float64]
 
 PAIRS_BELOW = 300
-"""Teams up to this size check separation on every pair; larger ones with a k-d tree."""
+"""Teams of up to this many robots check separation on every pair (N (N - 1) / 2 of them, 44850 at 300);
+larger ones with a k-d tree."""
+
+SIMPLIFY_TIME = 0.1
+"""Seconds OMPL may spend shortening each leg's path (it takes up to that; a few legs make a plan)."""
+
+PASSAGE_SLACK = 1.05
+"""A passage shape keeps every pair this many times the needed separation apart."""
+
+ROUNDISH = 1.1
+"""Largest s_max / s_min ratio of a team that turns in place; a more elongated one contracts first."""
+
+TURN_RATIO = 1.05
+"""Shape ratio a team contracts to before a turn: nearly round (a turn sweeps almost nothing and shears
+the robots by about (r - 1) / (r + 1) per radian), but not exactly round (theta is singular there)."""
 
 
 class PlanningError(ScenarioError):
@@ -70,7 +82,8 @@ class PlanConfig:
     max_replans: int = 10
     rigid: bool = False
     region: tuple[float, float, float, float] = (-10.0, -10.0, 10.0, 10.0)
-    s_max: float = 50.0
+    s_max: float | None = None
+    """Largest variance an axis may have, m^2 (None: derived from the team, ``derived_s_max``)."""
     epsilon: float = 0.2
     separation: float = 0.45
     """Smallest allowed distance between two predicted reference points (2 epsilon + delta), m."""
@@ -88,8 +101,10 @@ class TeamModel:
         self.mu0, self.sigma0 = team_statistics(q)
         self.d = q - self.mu0
         w, v = np.linalg.eigh(self.sigma0)
-        self._half = (v * np.sqrt(w)) @ v.T
-        self._ihalf = (v / np.sqrt(w)) @ v.T
+        half = (v * np.sqrt(w)) @ v.T
+        ihalf = (v / np.sqrt(w)) @ v.T
+        self._h = (float(half[0, 0]), float(half[0, 1]), float(half[1, 1]))
+        self._ih = (float(ihalf[0, 0]), float(ihalf[0, 1]), float(ihalf[1, 1]))
         m2 = np.einsum("ni,ij,nj->n", self.d, np.linalg.inv(self.sigma0), self.d)
         self.k_max = float(np.sqrt(m2.max()))
         """The largest Mahalanobis distance of a robot: invariant under the affine motion."""
@@ -99,6 +114,9 @@ class TeamModel:
             self.diffs: Array | None = (self.d[i] - self.d[j]).T.copy()
         else:
             self.diffs = None
+        self.closest = self.min_separation(np.eye(2))
+        """The smallest distance between two observed robots, m: after a map M every pair is at least
+        lambda_min(M) times it apart and the closest is at most lambda_max(M) times it apart."""
 
     @property
     def n(self) -> int:
@@ -107,12 +125,23 @@ class TeamModel:
     def symmetric_map(self, sigma: Array) -> Array:
         """The symmetric positive definite M with M Sigma0 M = Sigma: the affine map of a path that keeps the
         ellipse's axes (its A commute along it)."""
-        inner = self._half @ sigma @ self._half
-        # the square root of a 2 x 2 SPD matrix X: (X + sqrt(det X) I) / sqrt(tr X + 2 sqrt(det X))
-        rd = math.sqrt(max(inner[0, 0] * inner[1, 1] - inner[0, 1] * inner[1, 0], 0.0))
-        root = (inner + rd * np.eye(2)) / math.sqrt(inner[0, 0] + inner[1, 1] + 2 * rd)
-        out: Array = self._ihalf @ root @ self._ihalf
-        return out
+        # Sigma0^(1/2) Sigma Sigma0^(1/2), its square root (X + sqrt(det X) I) / sqrt(tr X + 2 sqrt(det X)),
+        # and Sigma0^(-1/2) (that) Sigma0^(-1/2), in floats (2 x 2: numpy's call costs more than the sums)
+        h00, h01, h11 = self._h
+        s00, s01, s11 = float(sigma[0, 0]), float(sigma[0, 1]), float(sigma[1, 1])
+        t00, t01 = s00 * h00 + s01 * h01, s00 * h01 + s01 * h11
+        t10, t11 = s01 * h00 + s11 * h01, s01 * h01 + s11 * h11
+        x00 = h00 * t00 + h01 * t10
+        x01 = h00 * t01 + h01 * t11
+        x11 = h01 * t01 + h11 * t11
+        rd = math.sqrt(max(x00 * x11 - x01 * x01, 0.0))
+        k = 1.0 / math.sqrt(x00 + x11 + 2 * rd)
+        r00, r01, r11 = (x00 + rd) * k, x01 * k, (x11 + rd) * k
+        i00, i01, i11 = self._ih
+        u00, u01 = r00 * i00 + r01 * i01, r00 * i01 + r01 * i11
+        u10, u11 = r01 * i00 + r11 * i01, r01 * i01 + r11 * i11
+        m01 = i00 * u01 + i01 * u11
+        return np.array([[i00 * u00 + i01 * u10, m01], [m01, i01 * u01 + i11 * u11]])
 
     def predict(self, mu: Array, m: Array) -> Array:
         """(N, 2) reference points mu + M d_i."""
@@ -128,18 +157,48 @@ class TeamModel:
         dist, _ = cKDTree(pts).query(pts, k=2)
         return float(dist[:, 1].min())
 
+    def min_separations(self, ms: Array, chunk: int = 64) -> Array:
+        """``min_separation`` of every map of a stack (T, 2, 2), vectorised over the pairs (in chunks of
+        maps to bound the memory)."""
+        if self.diffs is None:
+            return np.array([self.min_separation(m) for m in ms])
+        out = np.empty(ms.shape[0])
+        for s in range(0, ms.shape[0], chunk):
+            v = ms[s : s + chunk] @ self.diffs  # (t, 2, P)
+            out[s : s + chunk] = np.sqrt(np.min(v[:, 0] ** 2 + v[:, 1] ** 2, axis=1))
+        return out
+
+    def moved(self, mu: Array, m: Array) -> TeamModel:
+        """The team as predicted after the map M with mean mu, as a new observation (the next leg's
+        symmetric maps are taken from it)."""
+        return TeamModel(self.predict(mu, m))
+
 
 def deformations(mu: Array, sigma: Array) -> Array:
     """M along a sampled path of covariances (T, 2, 2), M_0 = I: each step exp(A dt) with A the minimum-norm
-    field's matrix, A Sigma + Sigma A = dSigma (MATH.md sections 2 and 7), at the step's midpoint."""
+    field's matrix, A Sigma + Sigma A = dSigma (MATH.md sections 2 and 7), at the step's midpoint.
+
+    Vectorised over the steps: A dt as ``solve_symmetric_lyapunov`` finds it (A_jk = rate_jk / (lambda_j +
+    lambda_k) in the eigenbasis of Sigma), and exp of the symmetric 2 x 2 A dt = h I + B in closed form,
+    e^h (cosh(r) I + sinh(r) / r B) with r^2 = -det B; then the running product."""
     out = np.empty_like(sigma)
+    out[0] = np.eye(2)
+    if sigma.shape[0] < 2:
+        return out
+    mid = 0.5 * (sigma[1:] + sigma[:-1])
+    rate = np.diff(sigma, axis=0)
+    lam, vec = np.linalg.eigh(mid)
+    body = np.swapaxes(vec, 1, 2) @ rate @ vec
+    a_dt = vec @ (body / (lam[:, :, None] + lam[:, None, :])) @ np.swapaxes(vec, 1, 2)
+    h = 0.5 * (a_dt[:, 0, 0] + a_dt[:, 1, 1])
+    b = a_dt - h[:, None, None] * np.eye(2)
+    r = np.sqrt(np.maximum(b[:, 0, 0] ** 2 + b[:, 0, 1] * b[:, 1, 0], 0.0))
+    shr = np.where(r > 1e-12, np.sinh(r) / np.where(r > 1e-12, r, 1.0), 1.0)
+    step = np.exp(h)[:, None, None] * (np.cosh(r)[:, None, None] * np.eye(2) + shr[:, None, None] * b)
     m = np.eye(2)
-    out[0] = m
-    for k in range(1, sigma.shape[0]):
-        mid = 0.5 * (sigma[k] + sigma[k - 1])
-        a_dt = solve_symmetric_lyapunov(mid, sigma[k] - sigma[k - 1])
-        m = expm(a_dt) @ m
-        out[k] = m
+    for k in range(step.shape[0]):
+        m = step[k] @ m
+        out[k + 1] = m
     return out
 
 
@@ -181,11 +240,16 @@ class Plan:
     def end(self) -> float:
         return float(self.times[-1])
 
-    def sample(self, t0: float, step: float) -> tuple[Array, Array]:
-        """Times from t0 to the end every ``step`` and the states there ((T,), (T, 5))."""
-        ts = np.arange(t0, self.end + step, step)
-        ts[-1] = min(ts[-1], self.end)
-        return ts, np.array([self(float(t))[0] for t in ts])
+    def sample(self, t0: float, step: float, t1: float | None = None) -> tuple[Array, Array]:
+        """Times from t0 to the end (or to ``t1``) every ``step`` and the states there ((T,), (T, 5)),
+        interpolated as ``__call__`` does (linear in mu, theta, log s), for all times at once."""
+        end = self.end if t1 is None else min(self.end, t1)
+        ts = np.arange(t0, end + step, step)
+        ts[-1] = min(ts[-1], end)
+        c = self._coords()
+        x = np.column_stack([np.interp(ts, self.times, c[:, j]) for j in range(5)])
+        x[:, 3:] = np.exp(x[:, 3:])
+        return ts, x
 
     def length(self) -> float:
         """Length of the mean's path, m."""
@@ -199,6 +263,22 @@ def ellipse_points(a: Array, k: float, count: int = 64) -> Array:
     z = np.column_stack([np.cos(ang), np.sin(ang)]) * (k * np.sqrt(a[3:5]))
     out: Array = mu + z @ rotation(float(a[2])).T
     return out
+
+
+def _covariances(states: Array) -> tuple[Array, Array]:
+    """(mu (T, 2), Sigma (T, 2, 2)) of abstract states (T, 5), Sigma = R diag(s1, s2) R^T."""
+    c, s = np.cos(states[:, 2]), np.sin(states[:, 2])
+    s1, s2 = states[:, 3], states[:, 4]
+    sig = np.empty((states.shape[0], 2, 2))
+    sig[:, 0, 0] = s1 * c * c + s2 * s * s
+    sig[:, 1, 1] = s1 * s * s + s2 * c * c
+    sig[:, 0, 1] = sig[:, 1, 0] = (s1 - s2) * c * s
+    return states[:, :2].copy(), sig
+
+
+def _ratio(a: Array) -> float:
+    """s_max / s_min of a state: 1 for a round team."""
+    return float(max(a[3], a[4]) / min(a[3], a[4]))
 
 
 def turn(a: Array, theta: float, step: float = 0.05) -> Array:
@@ -237,19 +317,18 @@ def check_plan(
     """Predict every robot along ``plan`` from ``t0`` by integrating dM/dt = A M (the path's own affine
     map, not the planner's symmetric guess) and check each robot's disc ``clearance`` (m) clear of the
     obstacles and every pair at least ``separation`` apart."""
-    ts, states = plan.sample(plan.times[0] if t0 is None else t0, step)
-    if t1 is not None:
-        states = states[ts <= t1 + step]
-    cov = [to_covariance(s) for s in states]
-    mus = np.array([c[0] for c in cov])
-    sig = np.array([c[1] for c in cov])
+    _, states = plan.sample(plan.times[0] if t0 is None else t0, step, None if t1 is None else t1 + step)
+    mus, sig = _covariances(states)
     # the path starts from the plan's state at t0; the team from its observation: map the team's
     # covariance onto the path's first one, then follow the path
     m0 = team.symmetric_map(sig[0])
     ms = deformations(mus, sig) @ m0
     pts = mus[:, None, :] + np.einsum("tij,nj->tni", ms, team.d)
-    clear = obstacles.clearance(pts.reshape(-1, 2)) - epsilon if not obstacles.empty else np.array([np.inf])
-    seps = np.array([team.min_separation(m) for m in ms])
+    # exact near the obstacles; elsewhere at least `far` (a containment test instead of a distance)
+    far = epsilon + clearance + 1.0
+    flat = pts.reshape(-1, 2)
+    clear = obstacles.clearance_within(flat, far) - epsilon if not obstacles.empty else np.array([np.inf])
+    seps = team.min_separations(ms)
     min_clear, min_sep = float(clear.min()), float(seps.min())
     reasons = []
     if min_clear < clearance:
@@ -276,20 +355,30 @@ class AbstractPlanner:
         self._centers = obstacles.centers
         self._reach2 = (obstacles.radii + grow) ** 2
         self.checks = 0
+        self.s_max = 50.0 if config.s_max is None else float(config.s_max)
+        """Largest variance of an axis in the current plan (``derived_s_max``), m^2."""
         self.separation_needed = config.separation + 0.5 * config.margin
         """Smallest predicted separation a state may have: 2 epsilon + delta + margin / 2, or less (never
         below 2 epsilon + delta) for a team observed closer than that (a replan starts where the team is)."""
 
-    def robots_clear(self, pts: Array) -> bool:
-        """Every disc of radius epsilon + margin at ``pts`` clear of every obstacle."""
+    def robots_clear(self, pts: Array, center: Array | None = None, reach: float = math.inf) -> bool:
+        """Every disc of radius epsilon + margin at ``pts`` clear of every obstacle. With ``center`` and
+        ``reach`` (every point within ``reach`` of ``center``), only the discs near enough are measured."""
         if self._centers.shape[0]:
-            d2 = ((pts[:, None, :] - self._centers[None, :, :]) ** 2).sum(axis=2)
-            if np.any(d2 < self._reach2):
-                return False
+            cs, r2 = self._centers, self._reach2
+            if center is not None:
+                dc = np.hypot(cs[:, 0] - center[0], cs[:, 1] - center[1])
+                near = dc < np.sqrt(r2) + reach
+                cs, r2 = cs[near], r2[near]
+            if cs.shape[0]:
+                dx = pts[:, 0, None] - cs[None, :, 0]
+                dy = pts[:, 1, None] - cs[None, :, 1]
+                if (dx * dx + dy * dy < r2).any():
+                    return False
         if self._polys is not None:
             import shapely
 
-            if np.any(shapely.contains_xy(self._polys, pts[:, 0], pts[:, 1])):
+            if shapely.contains_xy(self._polys, pts[:, 0], pts[:, 1]).any():
                 return False
         return True
 
@@ -299,19 +388,52 @@ class AbstractPlanner:
         cfg = self.config
         if not cfg.rigid and math.sqrt(a[3] * a[4]) < admissible_min(team.n, cfg.packing_radius):
             return False
-        mu, sig = to_covariance(a)
+        c, s = math.cos(a[2]), math.sin(a[2])
+        sig = np.array(
+            [
+                [a[3] * c * c + a[4] * s * s, (a[3] - a[4]) * c * s],
+                [(a[3] - a[4]) * c * s, a[3] * s * s + a[4] * c * c],
+            ]
+        )
         m = team.symmetric_map(sig)
-        if not self.robots_clear(team.predict(mu, m)):
+        if not cfg.rigid and not self.separated(team, m):
             return False
-        return cfg.rigid or team.min_separation(m) >= self.separation_needed
+        # every robot within k_max standard deviations of the mean (Mahalanobis invariance)
+        reach = team.k_max * math.sqrt(max(a[3], a[4]))
+        return self.robots_clear(team.predict(a[:2], m), a[:2], reach)
+
+    def separated(self, team: TeamModel, m: Array) -> bool:
+        """Every pair of robots after the symmetric map M at least ``separation_needed`` apart. Bounded first
+        by M's eigenvalues (every pair is at least lambda_min(M) times its observed distance apart, and
+        the observed closest pair at most lambda_max(M) times it); the pairs are measured only between."""
+        need = self.separation_needed
+        h = 0.5 * (m[0, 0] + m[1, 1])
+        r = math.hypot(0.5 * (m[0, 0] - m[1, 1]), m[0, 1])
+        if (h - r) * team.closest >= need:
+            return True
+        if (h + r) * team.closest < need:
+            return False
+        return team.min_separation(m) >= need
+
+    def derived_s_max(self, team: TeamModel, goal: Array) -> float:
+        """The largest variance an axis may have: ``config.s_max``, or four times the variance of one file of
+        the team's N robots at the needed separation ((N d)^2 / 12, the longest shape a gap can need), at
+        least twice the team's and the goal's largest variance."""
+        if self.config.s_max is not None:
+            return float(self.config.s_max)
+        file = (team.n * self.separation_needed) ** 2 / 12.0
+        lam = float(np.linalg.eigvalsh(team.sigma0)[-1])
+        return max(4.0 * file, 2.0 * lam, 2.0 * float(max(goal[3], goal[4])))
 
     def plan(self, q: Array, t0: float = 0.0, seed: int | None = None) -> tuple[Plan, float]:
         """A plan from the team at q (observed at time t0) to the goal; returns it and the seconds it took.
 
-        The path is made of legs: OMPL from the team to the entry of each wall gap it must pass (in order
-        along the way to the goal), the passage itself (a straight translation at a shape found by
-        ``passage_state``, so the affine map is constant through the gap), and OMPL from the last exit to
-        the goal. Raises PlanningError naming what failed."""
+        The path is made of legs. For each wall gap it must pass (in order along the way to the goal): an
+        elongated team first contracts in place to a nearly round shape at its orientation, turns in place
+        to the passage's orientation (``approach``), OMPL takes it to the entry of the gap, and the passage
+        itself is a straight translation at a shape found by ``passage`` (so the affine map is constant
+        through the gap). Then OMPL from the last exit to the goal. Every leg is planned from the team as
+        predicted at its start (``TeamModel.moved``). Raises PlanningError naming what failed."""
         from ompl import util as ou
 
         cfg = self.config
@@ -322,11 +444,12 @@ class AbstractPlanner:
         team = TeamModel(q)
         a0 = abstract_state(q)
         a0[2] = ((a0[2] + math.pi) % (2 * math.pi)) - math.pi
-        now = team.min_separation(np.eye(2))
+        now = team.closest
         self.separation_needed = max(cfg.separation, min(cfg.separation + 0.5 * cfg.margin, 0.98 * now))
         goal = np.asarray(cfg.goal, dtype=float).copy()
         if cfg.rigid:
             goal[3:] = a0[3:]
+        self.s_max = self.derived_s_max(team, goal)
         s_min = admissible_min(team.n, cfg.packing_radius)
         if not cfg.rigid and math.sqrt(goal[3] * goal[4]) < s_min:
             raise PlanningError(
@@ -345,15 +468,17 @@ class AbstractPlanner:
         deadline = wall0 + cfg.time_limit
         legs: list[Array] = []
         here = a0
+        model = team  # the team as predicted at `here`
         commit = None
         if not cfg.rigid:
             for gap in self.gaps_on_the_way(here, goal):
-                entry, exit_ = self.passage(team, gap, here)
-                legs.append(turn(here, entry[2]))
+                pre, model, entry, exit_ = self.approach(model, gap, here, deadline)
+                legs += pre
                 here = legs[-1][-1]
-                legs.append(self._ompl(team, here, entry, deadline, fixed_theta=True))
+                legs.append(self._ompl(model, here, entry, deadline, fixed_theta=True))
                 legs.append(np.linspace(entry, exit_, max(2, int(np.hypot(*(exit_[:2] - entry[:2])) / 0.05))))
                 commit = sum(len(leg) for leg in legs) - 1 if commit is None else commit
+                model = model.moved(exit_[:2], model.symmetric_map(to_covariance(exit_)[1]))
                 here = exit_
         if cfg.rigid:
             legs.append(self._ompl(team, here, goal, deadline))
@@ -365,14 +490,134 @@ class AbstractPlanner:
                 if abs(here[3] - here[4]) <= 0.2 * (here[3] + here[4]):
                     # a roundish team turns (almost freely) to face the way: it may then stretch along it
                     g[2] = math.atan2(float(g[1] - here[1]), float(g[0] - here[0]))
-            legs.append(turn(here, g[2]) if abs(g[2] - here[2]) > 1e-9 else here[None, :])
-            legs.append(self._ompl(team, legs[-1][-1], g, deadline, fixed_theta=True))
+            if abs(g[2] - here[2]) > 1e-9:
+                pre, model = self.turn_in_place(model, here, float(g[2]), g[:2], deadline)
+                legs += pre
+            else:
+                legs.append(here[None, :])
+            legs.append(self._ompl(model, legs[-1][-1], g, deadline, fixed_theta=True))
         for prev, leg in pairwise(legs):  # one description along the path: theta continuous (mod pi)
             leg[:, 2] += math.pi * round((float(prev[-1, 2]) - float(leg[0, 2])) / math.pi)
         states = np.vstack(legs)
         plan = self.time_parameterise(states, t0)
         plan.commit = None if commit is None else float(plan.times[commit])
         return plan, time.perf_counter() - wall0
+
+    def approach(
+        self, team: TeamModel, gap: tuple[float, float, float, float, float], here: Array, deadline: float
+    ) -> tuple[list[Array], TeamModel, Array, Array]:
+        """The legs before a gap's entry: contract (if elongated) and turn in place to the passage's
+        orientation (``turn_in_place``); returns them, the team as predicted after them, and the passage's
+        entry and exit (``passage`` of that team). The passage is found again for the turned team until its
+        orientation is the one turned to (a nearly round team's turn shears it slightly)."""
+        legs: list[Array] = []
+        if _ratio(here) > ROUNDISH:
+            leg, team = self.contract(team, here, np.array(gap[:2]), deadline)
+            legs.append(leg)
+            here = leg[-1]
+        entry, exit_ = self.passage(team, gap, here)
+        turned = team
+        leg = here[None, :]
+        for _ in range(2):
+            leg, turned = self._turn_checked(team, here, float(entry[2]))
+            e2, x2 = self.passage(turned, gap, leg[-1])
+            moved = abs((float(e2[2] - entry[2]) + math.pi / 2) % math.pi - math.pi / 2)
+            entry, exit_ = e2, x2
+            if moved < 2e-3:
+                break
+        else:
+            leg, turned = self._turn_checked(team, here, float(entry[2]))
+        # the passage at exactly the orientation turned to (it differs by less than the search's step), so
+        # that the path is continuous, if it stays valid so
+        theta = float(leg[-1][2])
+        wrap = (float(entry[2]) - theta + math.pi / 2) % math.pi - math.pi / 2
+        if wrap:
+            e_r, x_r = entry.copy(), exit_.copy()
+            e_r[2] -= wrap
+            x_r[2] -= wrap
+            if self._blocked(turned, e_r, x_r) is None:
+                entry, exit_ = e_r, x_r
+        legs.append(leg)
+        return legs, turned, entry, exit_
+
+    def turn_in_place(
+        self, team: TeamModel, here: Array, theta: float, toward: Array, deadline: float
+    ) -> tuple[list[Array], TeamModel]:
+        """Legs that turn the team in place to ``theta``: an elongated team (s_max / s_min above
+        ``ROUNDISH``) first contracts at its orientation to a nearly round shape (``contract``), since a
+        turning file sweeps its ends through the room. Returns the legs and the team as predicted after."""
+        legs: list[Array] = []
+        if _ratio(here) > ROUNDISH:
+            leg, team = self.contract(team, here, toward, deadline)
+            legs.append(leg)
+            here = leg[-1]
+        leg, team = self._turn_checked(team, here, theta)
+        legs.append(leg)
+        return legs, team
+
+    def _turn_checked(self, team: TeamModel, here: Array, theta: float) -> tuple[Array, TeamModel]:
+        """``turn`` from ``here`` to ``theta``, every robot predicted along it by dM/dt = A M (a turn is not a
+        path of fixed axes): each clear of the obstacles and the others; the turn and the team after it."""
+        leg = turn(here, theta)
+        mus, sig = _covariances(leg)
+        ms = deformations(mus, sig) @ team.symmetric_map(sig[0])
+        pts = mus[:, None, :] + np.einsum("tij,nj->tni", ms, team.d)
+        self.checks += len(leg)
+        if not self.robots_clear(pts.reshape(-1, 2)) or (
+            not self.config.rigid and float(team.min_separations(ms).min()) < self.separation_needed
+        ):
+            raise PlanningError(
+                f"the team cannot turn in place at ({here[0]:.2f}, {here[1]:.2f}) to theta = {theta:.3f} "
+                "rad: its predicted robots touch an obstacle or each other"
+            )
+        return leg, team.moved(mus[-1], ms[-1])
+
+    def contract(
+        self, team: TeamModel, here: Array, toward: Array, deadline: float
+    ) -> tuple[Array, TeamModel]:
+        """Contract an elongated team at its orientation to a nearly round shape (ratio ``TURN_RATIO``)
+        whose robots are at least twice the separation apart (the variance scaled up from the same area
+        until they are): in place if that shape is valid there, else at the first valid point on the way
+        to ``toward`` (every metre, up to 40 m); the leg straight (mean linear, shape linear in log s) if
+        every state on it is valid, else by OMPL at fixed orientation. Along fixed axes the symmetric map
+        is the path's own. Returns the leg and the team as predicted at its end."""
+        cfg = self.config
+        s1, s2 = float(here[3]), float(here[4])
+        geo = math.sqrt(s1 * s2)
+        root = math.sqrt(TURN_RATIO)
+
+        def shaped(scale: float) -> Array:
+            a = here.copy()
+            big, small = geo * scale * root, geo * scale / root
+            a[3], a[4] = (big, small) if s1 >= s2 else (small, big)
+            return a
+
+        sep1 = team.min_separation(team.symmetric_map(to_covariance(shaped(1.0))[1]))
+        scale = max(1.0, (2.0 * cfg.separation / max(sep1, 1e-9)) ** 2)
+        scale = min(scale, self.s_max / (geo * root))
+        target = shaped(scale)
+        way = np.asarray(toward, dtype=float) - here[:2]
+        dist = float(np.hypot(*way))
+        unit = way / dist if dist > 0 else np.zeros(2)
+        for step in np.arange(0.0, min(dist, 40.0) + 1e-9, 1.0):
+            target[:2] = here[:2] + step * unit
+            if self.state_valid(team, target):
+                break
+        else:
+            raise PlanningError(
+                f"the team cannot contract to turn near ({here[0]:.2f}, {here[1]:.2f}): no room for a round "
+                f"shape of s = {geo * scale:.3g} m^2 within 40 m on the way"
+            )
+        c0, c1 = here.copy(), target.copy()
+        c0[3:], c1[3:] = np.log(here[3:]), np.log(target[3:])
+        moved = float(np.hypot(*(target[:2] - here[:2])))
+        k = max(2, int(max(float(np.abs(c1[3:] - c0[3:]).max()) / 0.02, moved / 0.05)) + 1)
+        leg = np.linspace(c0, c1, k)
+        leg[:, 3:] = np.exp(leg[:, 3:])
+        if not all(self.state_valid(team, a) for a in leg):
+            leg = self._ompl(team, here, target, deadline, fixed_theta=True)
+        end = leg[-1]
+        return leg, team.moved(end[:2], team.symmetric_map(to_covariance(end)[1]))
 
     def gaps_on_the_way(self, a0: Array, goal: Array) -> list[tuple[float, float, float, float, float]]:
         """The wall gaps between the team and the goal, in order along the way: every gap whose wall the
@@ -403,10 +648,18 @@ class AbstractPlanner:
     def passage(
         self, team: TeamModel, gap: tuple[float, float, float, float, float], here: Array
     ) -> tuple[Array, Array]:
-        """Entry and exit states of a gap: the team sheared and stretched by a symmetric map M (the map of a
-        path at fixed axes) so that every robot's disc, grown by the margin, fits the opening while the
-        robots stay ``separation`` apart and the shape admissible; entry and exit on either side of the
-        wall along its normal. Of the maps that fit, the one that makes the team shortest along the way."""
+        """Entry and exit states of a gap: the team sheared and stretched by a symmetric map
+        M = alpha u u^T + beta v v^T (the map of a path at fixed axes) so that every robot's disc, grown by
+        the margin, fits the opening while the robots stay ``separation_needed`` apart and the shape is
+        admissible (sqrt(s1 s2) >= s_min, each variance within [s_min^2 / s_max, s_max]); entry and exit
+        on either side of the wall along its normal. Of the maps that fit, the one that makes the team
+        shortest along the way.
+
+        The search is over the orientation u (coarse all round, fine near the wall's normal, where a
+        stretched team must point) and beta; for each, the smallest alpha that keeps every pair apart is
+        exact (alpha^2 (u . d_ij)^2 + beta^2 (v . d_ij)^2 >= sep^2, the upper envelope over the pairs that
+        are not dominated), the ones that fit the opening an interval, and the team is shortest at the
+        smallest alpha."""
         cfg = self.config
         x, y, width, thickness, psi = gap
         g = np.array([x, y])
@@ -423,54 +676,85 @@ class AbstractPlanner:
         d = team.d
         diffs = team.diffs if team.diffs is not None else (d[:, None] - d[None]).reshape(-1, 2).T
         diffs = diffs[:, np.any(diffs != 0, axis=0)]
-        alphas = np.geomspace(0.3, 6.0, 32)[:, None]
-        betas = np.geomspace(0.01, 1.5, 32)[None, :]
-        need = (cfg.separation + 0.5 * cfg.margin) ** 2
+        # a little room inside both bounds, so that the states of the passage stay valid for the team as
+        # predicted at its exit (rounding) and the robots' own avoidance does not start in the file
+        need = (PASSAGE_SLACK * self.separation_needed) ** 2
+        half -= 0.1 * cfg.margin
         s_min = admissible_min(team.n, cfg.packing_radius)
-        root_det = math.sqrt(float(np.linalg.det(team.sigma0)))
-        best: tuple[float, Array] | None = None
-        for th in psi + np.linspace(-math.pi / 2, math.pi / 2, 361):
+        lam = np.linalg.eigvalsh(team.sigma0)
+        root_det = math.sqrt(float(lam[0] * lam[1]))
+        # stretches that keep each variance within [s_min^2 / s_max, s_max]
+        a_hi = math.sqrt(self.s_max / lam[0])
+        b_lo = math.sqrt(s_min**2 / self.s_max / lam[1])
+        betas = np.geomspace(b_lo, 1.5, 64)
+        b2 = betas**2
+        thetas = psi + np.concatenate(
+            [np.linspace(-math.pi / 2, math.pi / 2, 90, endpoint=False), np.linspace(-0.05, 0.05, 101)]
+        )
+        best: tuple[float, float, float, float] | None = None
+        for th in thetas:
             u = np.array([math.cos(th), math.sin(th)])
             v = np.array([-u[1], u[0]])
             du, dv = d @ u, d @ v
-            pu2, pv2 = (u @ diffs) ** 2, (v @ diffs) ** 2
-            # across (w) and along (n) coordinates of every robot under M = alpha u u^T + beta v v^T
-            across = (alphas[..., None] * (w @ u)) * du + (betas[..., None] * (w @ v)) * dv
-            along = (alphas[..., None] * (n @ u)) * du + (betas[..., None] * (n @ v)) * dv
-            fits = np.abs(across).max(axis=2) <= half
-            fits &= alphas * betas * root_det >= s_min
-            if not fits.any():
-                continue
-            ia, ib = np.nonzero(fits)
-            sep2 = (alphas[ia, 0, None] ** 2) * pu2 + (betas[0, ib, None] ** 2) * pv2
-            ok = sep2.min(axis=1) >= need
+            pu2 = np.maximum((u @ diffs) ** 2, 1e-300)
+            pv2 = (v @ diffs) ** 2
+            # alpha^2 >= max over pairs of (need - beta^2 pv2) / pu2: only pairs not dominated (a larger
+            # need / pu2 with a smaller pv2 / pu2) can be the maximum
+            big, slope = need / pu2, pv2 / pu2
+            order = np.argsort(-big)
+            sl = slope[order]
+            keep = sl <= np.minimum.accumulate(sl)
+            big_k, sl_k = big[order][keep], sl[keep]
+            a_sep = np.sqrt(np.maximum((big_k[None, :] - b2[:, None] * sl_k[None, :]).max(axis=1), 0.0))
+            a_adm = s_min / (betas * root_det)
+            # across the opening: |alpha p_i + beta q_i| <= half, an interval of alpha for each beta
+            p = (w @ u) * du
+            c = betas[:, None] * ((w @ v) * dv)[None, :]
+            flat = np.abs(p) < 1e-12
+            ps = np.where(flat, 1.0, p)
+            lo_i = np.where(p > 0, (-half - c) / ps, (half - c) / ps)
+            hi_i = np.where(p > 0, (half - c) / ps, (-half - c) / ps)
+            lo_i = np.where(flat, np.where(np.abs(c) <= half, -np.inf, np.inf), lo_i)
+            hi_i = np.where(flat, np.where(np.abs(c) <= half, np.inf, -np.inf), hi_i)
+            alpha = np.maximum.reduce([a_sep, a_adm, lo_i.max(axis=1), np.full_like(betas, 1e-6)])
+            ok = alpha <= np.minimum(hi_i.min(axis=1), a_hi)
             if not ok.any():
                 continue
-            length = np.abs(along[ia[ok], ib[ok]]).max(axis=1)
+            along = alpha[ok, None] * ((n @ u) * du)[None, :] + betas[ok, None] * ((n @ v) * dv)[None, :]
+            length = np.abs(along).max(axis=1)
             k = int(np.argmin(length))
             if best is None or length[k] < best[0]:
-                al, be = float(alphas[ia[ok][k], 0]), float(betas[0, ib[ok][k]])
-                best = (float(length[k]), al * np.outer(u, u) + be * np.outer(v, v))
+                best = (float(length[k]), float(th), float(alpha[ok][k]), float(betas[ok][k]))
         if best is None:
             raise PlanningError(
                 f"no admissible shape passes the {width:g} m gap at ({x:.2f}, {y:.2f}): no shear and stretch "
                 f"of the team fits it with every robot {cfg.separation:g} m apart, margin {cfg.margin:g} m"
             )
-        reach, m = best
+        reach, th, al, be = best
+        u = np.array([math.cos(th), math.sin(th)])
+        v = np.array([-u[1], u[0]])
+        m = al * np.outer(u, u) + be * np.outer(v, v)
         sigma = m @ team.sigma0 @ m
         clear = reach + cfg.epsilon + cfg.margin + 0.5 * thickness + 0.2
         entry = from_covariance(g - clear * n, sigma, theta_ref=psi)
         exit_ = from_covariance(g + clear * n, sigma, theta_ref=psi)
         for a in (entry, exit_):
             a[2] = ((a[2] + math.pi) % (2 * math.pi)) - math.pi
-        for s in np.linspace(0, 1, 60):
-            a = entry + s * (exit_ - entry)
-            if not self.state_valid(team, a):
-                raise PlanningError(
-                    f"the passage through the gap at ({x:.2f}, {y:.2f}) is blocked near "
-                    f"({a[0]:.2f}, {a[1]:.2f}) (another obstacle in the way)"
-                )
+        blocked = self._blocked(team, entry, exit_)
+        if blocked is not None:
+            raise PlanningError(
+                f"the passage through the gap at ({x:.2f}, {y:.2f}) is blocked near "
+                f"({blocked[0]:.2f}, {blocked[1]:.2f}) (another obstacle in the way)"
+            )
         return entry, exit_
+
+    def _blocked(self, team: TeamModel, entry: Array, exit_: Array) -> Array | None:
+        """The first invalid state of the straight passage from entry to exit (60 of them), or None."""
+        for s in np.linspace(0, 1, 60):
+            a: Array = entry + s * (exit_ - entry)
+            if not self.state_valid(team, a):
+                return a
+        return None
 
     def _ompl(
         self, team: TeamModel, a_from: Array, a_to: Array, deadline: float, fixed_theta: bool = False
@@ -493,9 +777,9 @@ class AbstractPlanner:
         lows = [x0, y0] + ([] if fixed_theta else [-math.pi])
         highs = [x1, y1] + ([] if fixed_theta else [math.pi])
         if not cfg.rigid:
-            lo = math.log(s_min**2 / cfg.s_max)
+            lo = math.log(s_min**2 / self.s_max)
             lows += [lo, lo]
-            highs += [math.log(cfg.s_max)] * 2
+            highs += [math.log(self.s_max)] * 2
         for i, (lo_i, hi_i) in enumerate(zip(lows, highs, strict=True)):
             bounds.setLow(i, lo_i)
             bounds.setHigh(i, hi_i)
@@ -555,7 +839,7 @@ class AbstractPlanner:
                 f"time {cfg.time_limit:g} s ({status}): the goal may be unreachable, or no admissible shape "
                 f"passes with margin {cfg.margin:g} m"
             )
-        ss.simplifySolution(min(0.3, max(0.05, deadline - time.perf_counter())))
+        ss.simplifySolution(min(SIMPLIFY_TIME, max(0.02, deadline - time.perf_counter())))
         path = ss.getSolutionPath()
         path.interpolate(max(2, int(path.length() / 0.1)))
         out = np.array([to_a(s) for s in path.getStates()])
@@ -586,6 +870,9 @@ class PlanningReport:
     """What the planner did in a run: its plans' times, the replans, and how it ended."""
 
     plan_times: list[float] = field(default_factory=list)
+    """Wall time of each plan attempt (the planner and the independent check), s."""
+    plan_cpu_times: list[float] = field(default_factory=list)
+    """CPU time of the same attempts (the process's), s: what the plan costs on a loaded machine."""
     replans: int = 0
     """Plans made again because the rest of the plan became invalid for the observed team."""
     continued: int = 0
@@ -603,6 +890,8 @@ class PlanningReport:
             "continued": self.continued,
             "plan_time_median": float(np.median(times)) if times else None,
             "plan_time_max": float(np.max(times)) if times else None,
+            "plan_cpu_median": float(np.median(self.plan_cpu_times)) if self.plan_cpu_times else None,
+            "plan_cpu_max": float(np.max(self.plan_cpu_times)) if self.plan_cpu_times else None,
             "status": self.status,
             "reason": self.reason,
             "path_length": self.path_length,
@@ -634,16 +923,16 @@ class PlannedTrajectory:
         last = ""
         team = TeamModel(q)
         for attempt in range(self.attempts):
-            wall0 = time.perf_counter()
+            wall0, cpu0 = time.perf_counter(), time.process_time()
             try:
-                plan, seconds = self.planner.plan(
+                plan, _ = self.planner.plan(
                     q, t0, seed=cfg.seed * 1000 + len(self.report.plan_times) + attempt
                 )
             except PlanningTimeout as err:
                 self.report.plan_times.append(time.perf_counter() - wall0)
+                self.report.plan_cpu_times.append(time.process_time() - cpu0)
                 last = str(err)
                 continue
-            self.report.plan_times.append(seconds)
             check = check_plan(
                 plan,
                 team,
@@ -653,6 +942,9 @@ class PlannedTrajectory:
                 cfg.separation,
                 t1=plan.commit,
             )
+            # a plan's time is the planner's and its independent check's
+            self.report.plan_times.append(time.perf_counter() - wall0)
+            self.report.plan_cpu_times.append(time.process_time() - cpu0)
             self.report.checks.append({"clearance": check.min_clearance, "separation": check.min_separation})
             if check.ok or (cfg.rigid and check.min_clearance >= 0.5 * cfg.margin):
                 self.report.path_length = plan.length()

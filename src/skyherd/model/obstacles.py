@@ -104,6 +104,7 @@ class ObstacleMap:
     """Openings of the walls, each (x, y of its centre, its width, the wall's thickness, the angle of the
     wall's normal): what a planner may try to pass."""
     _union: Any = field(default=None, init=False, repr=False, compare=False)
+    _near: dict[float, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         c = np.asarray(self.centers, dtype=float).reshape(-1, 2)
@@ -150,6 +151,31 @@ class ObstacleMap:
             if inside.any():
                 d[inside] = -shapely.distance(self._union.boundary, pts[inside])
             out = np.minimum(out, d)
+        return out
+
+    def clearance_within(self, points: ArrayLike, within: float) -> Array:
+        """``clearance`` of the points nearer than ``within`` (m) to an obstacle, exact; ``within`` for the
+        others (their clearance is at least that). Far points cost one prepared containment test each
+        instead of a distance: for the many predicted robots of a plan's check."""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        out = np.full(p.shape[0], float(within))
+        if self.empty:
+            return out
+        near = np.zeros(p.shape[0], dtype=bool)
+        if self.radii.size:
+            for s in range(0, p.shape[0], 4096):
+                blk = p[s : s + 4096]
+                d = np.sqrt(((blk[:, None, :] - self.centers[None, :, :]) ** 2).sum(axis=2)) - self.radii
+                near[s : s + 4096] |= d.min(axis=1) < within
+        if self._union is not None:
+            grown = self._near.get(within)
+            if grown is None:
+                grown = self._union.buffer(within, quad_segs=4)
+                shapely.prepare(grown)
+                self._near[within] = grown
+            near |= shapely.contains_xy(grown, p[:, 0], p[:, 1])
+        if near.any():
+            out[near] = np.minimum(self.clearance(p[near]), within)
         return out
 
     def geometry(self, grow: float = 0.0) -> Any:

@@ -240,8 +240,9 @@ class PlanSection(_Strict):
     """The rigid virtual structure baseline: shape fixed to the start's, only mu and theta planned."""
     region: tuple[float, float, float, float] | None = None
     """Where mu may go (xmin, ymin, xmax, ymax) [default: the obstacles' box, or around start and goal]."""
-    s_max: Positive = 50.0
-    """Largest variance the plan may give an axis, m^2."""
+    s_max: Positive | None = None
+    """Largest variance the plan may give an axis, m^2 [default: derived from the team, four times the
+    variance of one file of its N robots at the needed separation]."""
 
     @model_validator(mode="after")
     def _goal(self) -> PlanSection:
