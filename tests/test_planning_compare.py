@@ -205,3 +205,17 @@ def test_the_figure_draws_one_panel_per_scenario_and_size_and_a_bar_per_method()
     assert heights["corridor, 100 robots"] == [] and heights["forest, 9 robots"] == []
     texts = " ".join(t.get_text() for ax in axes for t in ax.texts)
     assert "1 with contacts" in texts and "not run" in texts
+
+
+def test_the_per_robot_baseline_runs_on_the_same_map_and_start_and_reports_the_same_fields(
+    tmp_path: Path,
+) -> None:
+    gap = _gap(tmp_path, 2.0)
+    theirs = planning_trial(gap, 9, 0, "per-robot")
+    ours = planning_trial(gap, 9, 0, "abstraction")
+    assert theirs.keys() == ours.keys()
+    assert theirs["method"] == "per-robot" and theirs["plans"] is None  # no aerial robot, no plan
+    assert theirs["reached"] and theirs["status"] == "reached"
+    assert theirs["collisions"] == 0 and theirs["obstacle_contacts"] == 0
+    # the same start and goal: the team's mean travels at least the straight 9 m, both ways
+    assert theirs["team_path_length"] >= 8.8 and ours["team_path_length"] >= 8.8
