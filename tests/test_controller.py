@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from skyherd.abstraction import abstract_state, to_covariance, velocity_field
 from skyherd.abstraction.ellipse import abstract_error
-from skyherd.abstraction.field import sigma_dot
+from skyherd.abstraction.field import field_matrix, sigma_dot
 from skyherd.aerial.controller import AbstractController, ControllerConfig, fastest_robot_speed
 from skyherd.errors import ShapeCommandError
 from skyherd.transport.broadcast import SIZE, Broadcast, MessageError
@@ -86,6 +86,28 @@ def test_speed_limit_scales_the_whole_command() -> None:
     assert fastest_robot_speed(a, limited, cfg.extent_sigmas) == pytest.approx(0.2)
     ratio = limited / free
     np.testing.assert_allclose(ratio, ratio[0])
+
+
+def test_speed_bound_and_covariance_command_are_their_formulas_bit_for_bit(rng: np.random.Generator) -> None:
+    """The speed bound is |mu_dot| + ||A R diag(k sqrt s)||_2 (numpy's spectral norm), and the covariance
+    form's a_dot is Sigma_dot written in the frame of a (R^T Sigma_dot R), to the last bit."""
+    ctl = AbstractController(ControllerConfig(speed_limit=None))
+    for _ in range(500):
+        a = np.array([*rng.normal(size=2), rng.uniform(-7, 7), *(10 ** rng.uniform(-2, 1, 2))])
+        a_dot = rng.normal(size=5)
+        mu_dot, mat = field_matrix(a, a_dot)
+        c, s = np.cos(a[2]), np.sin(a[2])
+        rot = np.array([[c, -s], [s, c]])
+        want = float(np.hypot(*mu_dot) + np.linalg.norm(mat @ rot * (2.5 * np.sqrt(a[3:])), 2))
+        assert fastest_robot_speed(a, a_dot, 2.5).hex() == want.hex()
+        a_des = a + rng.normal(size=5) * [1, 1, 1, 0, 0]
+        sig_dot = sigma_dot(a_des, a_dot) + 2.0 * (to_covariance(a_des)[1] - to_covariance(a)[1])
+        body = rot.T @ sig_dot @ rot
+        mu_want = a_dot[:2] + 2.0 * (a_des[:2] - a[:2])
+        want_dot = np.array([*mu_want, body[0, 1] / (a[3] - a[4]), body[0, 0], body[1, 1]])
+        a_b, got = ctl.command(a, a_des, a_dot)
+        np.testing.assert_array_equal(a_b, a)
+        np.testing.assert_array_equal(got.view(np.uint64), want_dot.view(np.uint64))
 
 
 @pytest.mark.parametrize("s1, s2", [(0.0, 1.0), (1.0, -0.5), (-1.0, -1.0)])

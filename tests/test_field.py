@@ -8,8 +8,23 @@ from conftest import random_team
 from hypothesis import given
 from hypothesis import strategies as st
 
-from skyherd.abstraction import abstract_state, jacobian, velocity_field, velocity_field_lyapunov
-from skyherd.abstraction.field import field_matrix, lyapunov_field_matrix, sigma_dot, solve_symmetric_lyapunov
+from skyherd.abstraction import (
+    abstract_state,
+    field,
+    jacobian,
+    to_covariance,
+    velocity_field,
+    velocity_field_lyapunov,
+)
+from skyherd.abstraction.field import (
+    apply_field,
+    field_matrix,
+    h_matrices,
+    lyapunov_field_matrix,
+    noncompressive_part,
+    sigma_dot,
+    solve_symmetric_lyapunov,
+)
 
 seeds = st.integers(min_value=0, max_value=2**32 - 1)
 
@@ -94,3 +109,93 @@ def test_field_depends_only_on_own_point_and_broadcast(rng: np.random.Generator)
     team = velocity_field(q, a, a_dot)
     alone = np.array([velocity_field(qi, a, a_dot) for qi in q])
     np.testing.assert_allclose(team, alone, atol=1e-14)
+
+
+def _bits(x: np.ndarray) -> np.ndarray:
+    return np.asarray(x, dtype=np.float64).view(np.uint64)
+
+
+def _symmetric_cases(rng: np.random.Generator) -> list[np.ndarray]:
+    """Symmetric 2 x 2 matrices of every kind the law meets: covariances (also nearly circular, and as
+    the 2 x 2 product leaves them, not exactly symmetric), indefinite field matrices, diagonal ones and
+    off-diagonals at LAPACK's negligibility threshold, over many magnitudes."""
+    out = []
+    for _ in range(3000):
+        theta, s = rng.uniform(-7, 7), 10 ** rng.uniform(-4, 3, 2)
+        if rng.random() < 0.2:
+            s[1] = s[0] * (1 + 1e-12 * rng.normal())
+        _, sig = to_covariance(np.array([0.0, 0.0, theta, *s]))
+        out.append(sig)
+        m = rng.normal(size=(2, 2)) * 10 ** rng.uniform(-6, 4)
+        out.append(0.5 * (m + m.T))
+        out.append(np.diag(rng.normal(size=2)))
+        off = 10 ** rng.uniform(-20, -14) * rng.choice([-1.0, 1.0])
+        out.append(np.array([[1.0, off], [off, 1.0 + rng.choice([0.0, 1e-15, 1.0])]]))
+        out.append(-sig)
+    out.append(np.array([[1.0, 0.3], [0.3, 1.0]]))
+    return out
+
+
+def test_the_2x2_eigensolver_is_lapacks_bit_for_bit(rng: np.random.Generator) -> None:
+    """The closed form the law uses for a symmetric 2 x 2 matrix gives np.linalg.eigh's eigenvalues and
+    eigenvectors (signs included) to the last bit, and defers to it where LAPACK would rescale."""
+    for m in _symmetric_cases(rng):
+        out = field._eigh_2x2(m)
+        assert out is not None
+        lam, vec = np.linalg.eigh(m)
+        np.testing.assert_array_equal(_bits(out[0]), _bits(lam))
+        np.testing.assert_array_equal(_bits(out[1]), _bits(vec))
+    for m in (np.zeros((2, 2)), np.full((2, 2), np.nan), np.diag([np.inf, 1.0]), np.eye(2) * 1e-200):
+        assert field._eigh_2x2(m) is None
+
+
+def test_lyapunov_solution_and_noncompressive_part_match_their_numpy_definitions(
+    rng: np.random.Generator,
+) -> None:
+    """A Sigma + Sigma A = rate and A_+ give, bit for bit, the formulas written with np.linalg.eigh."""
+    for _ in range(2000):
+        a = np.array([*rng.normal(size=2), rng.uniform(-7, 7), *(10 ** rng.uniform(-3, 2, 2))])
+        a_dot = _a_dot(rng)
+        _, sig = to_covariance(a)
+        rate = sigma_dot(a, a_dot)
+        lam, vec = np.linalg.eigh(sig)
+        want = vec @ ((vec.T @ rate @ vec) / (lam[:, None] + lam[None, :])) @ vec.T
+        got = solve_symmetric_lyapunov(sig, rate)
+        np.testing.assert_array_equal(_bits(got), _bits(want))
+        mat = rng.normal(size=(2, 2))
+        sym = 0.5 * (mat + mat.T)
+        lam, vec = np.linalg.eigh(sym)
+        np.testing.assert_array_equal(
+            _bits(noncompressive_part(mat)), _bits((vec * np.maximum(lam, 0)) @ vec.T)
+        )
+
+
+def test_field_matrix_is_the_sum_of_eq11_bit_for_bit(rng: np.random.Generator) -> None:
+    """A = theta_dot (s1 - s2) / (s1 + s2) H3 + s1_dot / (4 s1) H1 + s2_dot / (4 s2) H2, entry by entry
+    as the matrices' sum; a zero shape divides as numpy does."""
+    for _ in range(2000):
+        a = np.array([*rng.normal(size=2), rng.uniform(-7, 7), *(10 ** rng.uniform(-3, 2, 2))])
+        a_dot = _a_dot(rng)
+        h1, h2, h3 = h_matrices(a[2])
+        s1, s2 = a[3], a[4]
+        want = a_dot[2] * (s1 - s2) / (s1 + s2) * h3 + a_dot[3] / (4.0 * s1) * h1 + a_dot[4] / (4.0 * s2) * h2
+        mu_dot, mat = field_matrix(a, a_dot)
+        np.testing.assert_array_equal(_bits(mat), _bits(want))
+        np.testing.assert_array_equal(mu_dot, a_dot[:2])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        _, mat = field_matrix(np.array([0.0, 0.0, 0.3, 0.0, 1.0]), np.ones(5))
+    assert not np.all(np.isfinite(mat))
+
+
+def test_apply_field_on_one_point_many_and_stacked_teams(rng: np.random.Generator) -> None:
+    """u~ = mu_dot + A (q - mu) for (2,), (N, 2) and (B, N, 2) points, the same numbers in every shape."""
+    q = rng.normal(size=(3, 7, 2))
+    mu, mu_dot, mat = rng.normal(size=2), rng.normal(size=2), rng.normal(size=(2, 2))
+    want = mu_dot + (q - mu) @ mat.T
+    stacked = apply_field(q, mu, mu_dot, mat)
+    assert stacked.shape == (3, 7, 2)
+    np.testing.assert_allclose(stacked, want, rtol=1e-15, atol=1e-15)
+    np.testing.assert_array_equal(apply_field(q[1], mu, mu_dot, mat), stacked[1])
+    one = apply_field(q[1, 4], mu, mu_dot, mat)
+    assert one.shape == (2,)
+    np.testing.assert_array_equal(one, stacked[1, 4])

@@ -7,6 +7,8 @@ description nearest a reference orientation, and measure errors on the ellipse r
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -28,8 +30,10 @@ def nearest_representative(a: ArrayLike, theta_ref: float) -> NDArray[np.float64
     so that |theta - theta_ref| <= pi/4.
     """
     out = np.array(a, dtype=float, copy=True)
-    k = np.round((theta_ref - out[THETA]) / (np.pi / 2))
-    out[THETA] += k * np.pi / 2
+    turns = (float(theta_ref) - float(out[THETA])) / (math.pi / 2)
+    # the nearest whole number of quarter turns, ties to even (as np.round); NaN stays NaN
+    k = float(round(turns)) if math.isfinite(turns) else float(np.round(turns))
+    out[THETA] += k * math.pi / 2
     if int(k) % 2:
         out[S1], out[S2] = out[S2], out[S1]
     return out
@@ -37,15 +41,18 @@ def nearest_representative(a: ArrayLike, theta_ref: float) -> NDArray[np.float64
 
 def rotation(theta: float) -> NDArray[np.float64]:
     """R(theta), the body frame of the ellipse (Eq. 6)."""
-    c, s = np.cos(theta), np.sin(theta)
+    c, s = math.cos(theta), math.sin(theta)
     return np.array([[c, -s], [s, c]])
 
 
 def to_covariance(a: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(mu, Sigma) with Sigma = R(theta) diag(s1, s2) R(theta)^T (MATH.md section 1)."""
     a = np.asarray(a, dtype=float)
-    r = rotation(a[THETA])
-    return a[MU].copy(), (r * a[[S1, S2]]) @ r.T
+    _, _, theta, s1, s2 = a.tolist()
+    c, s = math.cos(theta), math.sin(theta)
+    # R diag(s1, s2), then times R^T (numpy's 2 x 2 product, so the rounding is the matrix product's)
+    scaled = np.array([[c * s1, -s * s2], [s * s1, c * s2]])
+    return a[MU].copy(), scaled @ np.array([[c, -s], [s, c]]).T
 
 
 def from_covariance(mu: ArrayLike, sigma: ArrayLike, theta_ref: float | None = None) -> NDArray[np.float64]:
@@ -53,11 +60,10 @@ def from_covariance(mu: ArrayLike, sigma: ArrayLike, theta_ref: float | None = N
 
     Without a reference, theta is the major axis (s1 >= s2), in (-pi/2, pi/2].
     """
-    sigma = np.asarray(sigma, dtype=float)
-    sxx, sxy, syy = sigma[0, 0], sigma[0, 1], sigma[1, 1]
-    theta0 = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+    (sxx, sxy), (_, syy) = np.asarray(sigma, dtype=float).tolist()
+    theta0 = 0.5 * float(np.arctan2(2.0 * sxy, sxx - syy))
     mean = 0.5 * (sxx + syy)
-    radius = np.hypot(0.5 * (sxx - syy), sxy)
+    radius = float(np.hypot(0.5 * (sxx - syy), sxy))
     mu = np.asarray(mu)
     a = np.array([mu[0], mu[1], theta0, mean + radius, mean - radius], dtype=np.float64)
     if theta_ref is not None:

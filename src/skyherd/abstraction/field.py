@@ -11,15 +11,18 @@ two functions here compute the same A in two ways and agree wherever both are de
 
 from __future__ import annotations
 
+import math
+import sys
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from skyherd.abstraction.ellipse import MU, S1, S2, THETA, rotation, to_covariance
+from skyherd.abstraction.ellipse import MU, rotation, to_covariance
 
 
 def h_matrices(theta: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """H1 = 2 e1 e1^T, H2 = 2 e2 e2^T, H3 = e1 e2^T + e2 e1^T of Eq. 11 (MATH.md section 2)."""
-    c, s = np.cos(2 * theta), np.sin(2 * theta)
+    c, s = math.cos(2 * theta), math.sin(2 * theta)
     return (
         np.array([[1 + c, s], [s, 1 - c]]),
         np.array([[1 - c, -s], [-s, 1 + c]]),
@@ -33,24 +36,107 @@ def field_matrix(a: ArrayLike, a_dot: ArrayLike) -> tuple[NDArray[np.float64], N
     A = theta_dot (s1 - s2)/(s1 + s2) H3 + s1_dot/(4 s1) H1 + s2_dot/(4 s2) H2. Bounded as s1 -> s2: the
     rotation term fades with s1 - s2.
     """
-    a = np.asarray(a, dtype=float)
-    a_dot = np.asarray(a_dot, dtype=float)
-    s1, s2 = a[S1], a[S2]
-    h1, h2, h3 = h_matrices(a[THETA])
-    mat = (
-        a_dot[THETA] * (s1 - s2) / (s1 + s2) * h3 + a_dot[S1] / (4.0 * s1) * h1 + a_dot[S2] / (4.0 * s2) * h2
-    )
-    return a_dot[MU].copy(), mat
+    _, _, theta, s1, s2 = np.asarray(a, dtype=float).tolist()
+    mu_x_dot, mu_y_dot, theta_dot, s1_dot, s2_dot = np.asarray(a_dot, dtype=float).tolist()
+    if s1 == 0.0 or s2 == 0.0 or s1 + s2 == 0.0:  # a degenerate shape divides as numpy does (inf, NaN)
+        s1, s2 = np.float64(s1), np.float64(s2)
+    c, s = math.cos(2 * theta), math.sin(2 * theta)
+    k3 = theta_dot * (s1 - s2) / (s1 + s2)
+    k1 = s1_dot / (4.0 * s1)
+    k2 = s2_dot / (4.0 * s2)
+    # the sum k3 H3 + k1 H1 + k2 H2 (h_matrices), entry by entry
+    first = k3 * -s + k1 * (1 + c) + k2 * (1 - c)
+    off = k3 * c + k1 * s + k2 * -s
+    second = k3 * s + k1 * (1 - c) + k2 * (1 + c)
+    mat = np.array([[first, off], [off, second]])
+    return np.array([mu_x_dot, mu_y_dot]), mat
 
 
 def sigma_dot(a: ArrayLike, a_dot: ArrayLike) -> NDArray[np.float64]:
     """d/dt [R diag(s1, s2) R^T] along a_dot; theta_dot enters only as theta_dot (s1 - s2)."""
-    a = np.asarray(a, dtype=np.float64)
-    a_dot = np.asarray(a_dot, dtype=np.float64)
-    shear = a_dot[THETA] * (a[S1] - a[S2])
-    body: NDArray[np.float64] = np.array([[a_dot[S1], shear], [shear, a_dot[S2]]])
-    r = rotation(a[THETA])
+    _, _, theta, s1, s2 = np.asarray(a, dtype=np.float64).tolist()
+    _, _, theta_dot, s1_dot, s2_dot = np.asarray(a_dot, dtype=np.float64).tolist()
+    shear = theta_dot * (s1 - s2)
+    body: NDArray[np.float64] = np.array([[s1_dot, shear], [shear, s2_dot]])
+    r = rotation(theta)
     return r @ body @ r.T
+
+
+_EPS = 0.5 * sys.float_info.epsilon
+_SAFMIN = sys.float_info.min
+_PLAIN = (1e-100, 1e100)
+"""Magnitudes for which LAPACK's symmetric eigensolver neither scales the matrix nor underflows (below)."""
+
+
+def _lapack_sqrt_rotation(big: float, small: float) -> float:
+    """big sqrt(1 + (small / big)^2), as LAPACK's dlaev2 forms the eigenvalue spread."""
+    r = small / big
+    return big * math.sqrt(1.0 + r * r)
+
+
+def _eigh_2x2(sym: NDArray[np.float64]) -> tuple[tuple[float, float], NDArray[np.float64]] | None:
+    """``np.linalg.eigh`` of a symmetric 2 x 2 matrix (its lower triangle), bit for bit, without numpy's call.
+
+    A 2 x 2 matrix is already tridiagonal, and LAPACK's dsyevd solves it with dsteqr: the off-diagonal
+    entry is dropped when negligible against the diagonal, else the closed form of dlaev2 gives the
+    eigenvalues and the rotation; the eigenvalues are then sorted ascending, the vectors with them. These
+    are the same floating-point operations in the same order. Returns None (use numpy) outside the
+    magnitudes where LAPACK would rescale, and for NaN or infinite entries.
+    """
+    (d1, _), (e, d2) = sym.tolist()
+    if not (math.isfinite(d1 + d2 + e) and _PLAIN[0] <= max(abs(d1), abs(d2), abs(e)) <= _PLAIN[1]):
+        return None
+    eps2 = _EPS * _EPS
+    if abs(d2) < abs(d1):  # dsteqr's QR sweep
+        small = e * e <= (eps2 * abs(d2)) * abs(d1) + _SAFMIN
+    else:  # its QL sweep
+        small = e * e <= (eps2 * abs(d1)) * abs(d2) + _SAFMIN
+    if e == 0.0 or abs(e) <= (math.sqrt(abs(d1)) * math.sqrt(abs(d2))) * _EPS or small:
+        if d2 < d1:  # already diagonal: the eigenvectors are the axes
+            return (d2, d1), np.array([[0.0, 1.0], [1.0, 0.0]])
+        return (d1, d2), np.array([[1.0, 0.0], [0.0, 1.0]])
+    # dlaev2(d1, e, d2)
+    total, diff, twice = d1 + d2, d1 - d2, e + e
+    big, other = (d1, d2) if abs(d1) > abs(d2) else (d2, d1)
+    if abs(diff) > abs(twice):
+        spread = _lapack_sqrt_rotation(abs(diff), abs(twice))
+    elif abs(diff) < abs(twice):
+        spread = _lapack_sqrt_rotation(abs(twice), abs(diff))
+    else:
+        spread = abs(twice) * math.sqrt(2.0)
+    if total < 0.0:
+        lam1, sign1 = 0.5 * (total - spread), -1
+        lam2 = (big / lam1) * other - (e / lam1) * e
+    elif total > 0.0:
+        lam1, sign1 = 0.5 * (total + spread), 1
+        lam2 = (big / lam1) * other - (e / lam1) * e
+    else:
+        lam1, lam2, sign1 = 0.5 * spread, -0.5 * spread, 1
+    cs, sign2 = (diff + spread, 1) if diff >= 0.0 else (diff - spread, -1)
+    if abs(cs) > abs(twice):
+        ct = -twice / cs
+        s = 1.0 / math.sqrt(1.0 + ct * ct)
+        c = ct * s
+    elif twice == 0.0:
+        c, s = 1.0, 0.0
+    else:
+        tn = -cs / twice
+        c = 1.0 / math.sqrt(1.0 + tn * tn)
+        s = tn * c
+    if sign1 == sign2:
+        c, s = -s, c
+    if lam2 < lam1:
+        return (lam2, lam1), np.array([[-s, c], [c, s]])
+    return (lam1, lam2), np.array([[c, -s], [s, c]])
+
+
+def _eigh(sym: NDArray[np.float64]) -> tuple[tuple[float, float] | NDArray[np.float64], NDArray[np.float64]]:
+    """(eigenvalues ascending, eigenvectors as columns) of a symmetric matrix, as ``np.linalg.eigh``."""
+    out = _eigh_2x2(sym) if sym.shape == (2, 2) else None
+    if out is None:
+        lam, vec = np.linalg.eigh(sym)
+        return lam, vec
+    return out
 
 
 def solve_symmetric_lyapunov(sigma: ArrayLike, rate: ArrayLike) -> NDArray[np.float64]:
@@ -61,9 +147,14 @@ def solve_symmetric_lyapunov(sigma: ArrayLike, rate: ArrayLike) -> NDArray[np.fl
     """
     sigma = np.asarray(sigma, dtype=np.float64)
     rate = np.asarray(rate, dtype=np.float64)
-    lam, vec = np.linalg.eigh(sigma)
+    lam, vec = _eigh(sigma)
     body = vec.T @ rate @ vec
-    a_mat: NDArray[np.float64] = vec @ (body / (lam[:, None] + lam[None, :])) @ vec.T
+    if isinstance(lam, tuple):
+        l1, l2 = lam
+        den: NDArray[np.float64] = np.array([[l1 + l1, l1 + l2], [l2 + l1, l2 + l2]])
+    else:
+        den = lam[:, None] + lam[None, :]
+    a_mat: NDArray[np.float64] = vec @ (body / den) @ vec.T
     return a_mat
 
 
@@ -79,16 +170,21 @@ def apply_field(
 ) -> NDArray[np.float64]:
     """u~_i = mu_dot + A (q_i - mu), for one point (2,) or many (N, 2)."""
     q = np.asarray(q, dtype=np.float64)
-    mu = np.asarray(mu)
-    dx = q[..., 0] - mu[0]
-    dy = q[..., 1] - mu[1]
-    ux = mat[0, 0] * dx
-    ux += mat[0, 1] * dy
-    ux += mu_dot[0]
-    uy = mat[1, 0] * dx
-    uy += mat[1, 1] * dy
-    uy += mu_dot[1]
-    return np.moveaxis(np.stack((ux, uy)), 0, -1)
+    mu_x, mu_y = np.asarray(mu, dtype=np.float64).tolist()[:2]
+    (a00, a01), (a10, a11) = np.asarray(mat, dtype=np.float64).tolist()
+    mu_x_dot, mu_y_dot = np.asarray(mu_dot, dtype=np.float64).tolist()[:2]
+    dx = q[..., 0] - mu_x
+    dy = q[..., 1] - mu_y
+    # u~ component by component, each contiguous (the (..., 2) result is a view of them)
+    out = np.empty((2, *np.shape(dx)))
+    ux, uy = out[0, ...], out[1, ...]
+    np.multiply(dx, a00, out=ux)
+    ux += a01 * dy
+    ux += mu_x_dot
+    np.multiply(dx, a10, out=uy)
+    uy += a11 * dy
+    uy += mu_y_dot
+    return np.moveaxis(out, 0, -1) if out.ndim > 2 else out.T
 
 
 def velocity_field(q: ArrayLike, a: ArrayLike, a_dot: ArrayLike) -> NDArray[np.float64]:
@@ -110,6 +206,6 @@ def noncompressive_part(mat: ArrayLike) -> NDArray[np.float64]:
     """
     mat = np.asarray(mat, dtype=np.float64)
     sym = 0.5 * (mat + mat.T)
-    lam, vec = np.linalg.eigh(sym)
+    lam, vec = _eigh(sym)
     a_plus: NDArray[np.float64] = (vec * np.maximum(lam, 0.0)) @ vec.T
     return a_plus

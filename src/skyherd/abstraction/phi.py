@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -44,13 +46,15 @@ def team_statistics(q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float
 
 
 def _check_statistics(q: NDArray[np.float64], mu: NDArray[np.float64], sigma: NDArray[np.float64]) -> None:
-    if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(sigma))):
+    mu_x, mu_y = mu.tolist()
+    (sxx, sxy), (syx, syy) = sigma.tolist()
+    if not all(map(math.isfinite, (mu_x, mu_y, sxx, sxy, syx, syy))):
         bad = np.flatnonzero(~np.all(np.isfinite(q), axis=1))
         shown = ", ".join(str(i) for i in bad[:10]) + (" ..." if bad.size > 10 else "")
         raise TeamStateError(f"positions of {bad.size} robot(s) are NaN or infinite (robots {shown})")
-    trace = sigma[0, 0] + sigma[1, 1]
-    det = sigma[0, 0] * sigma[1, 1] - sigma[0, 1] ** 2
-    scale = max(1.0, float(np.max(np.abs(mu))))
+    trace = sxx + syy
+    det = sxx * syy - sxy**2
+    scale = max(1.0, abs(mu_x), abs(mu_y))
     if trace <= (1e-12 * scale) ** 2:
         raise TeamStateError("all robots are at one point: the team's ellipse has no size (s1 = s2 = 0)")
     # det = s1 s2 and trace = s1 + s2, so s2/s1 ~ det/trace^2 when s2 << s1.

@@ -8,6 +8,7 @@ altitude the policy of Section IV-C chooses (Eq. 4).
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections import deque
 from collections.abc import Callable
@@ -48,7 +49,12 @@ class AerialDecision:
 
     @property
     def has_estimate(self) -> bool:
-        return bool(np.all(np.isfinite(self.estimate.a)))
+        return _finite(self.estimate.a)
+
+
+def _finite(a: Array) -> bool:
+    """Whether every entry of the abstract state a (5,) is finite (a NaN: nothing seen yet)."""
+    return all(map(math.isfinite, np.asarray(a, dtype=float).ravel().tolist()))
 
 
 class AerialAgent:
@@ -152,14 +158,14 @@ class AerialAgent:
         """Estimate a from an observation, read a_des(t), bound the shape, and compute the broadcast."""
         t, yaw = obs.t, obs.aerial_yaw
         est = self.estimator.estimate(obs)
-        if self.predict and np.all(np.isfinite(est.a)):
+        if self.predict and _finite(est.a):
             est = self.predicted(est, t)
         observe = getattr(self.trajectory, "observe", None)
         if observe is not None:  # a planned trajectory sees the team (and replans)
             observe(obs)
         a_des, a_dot_des = self.trajectory(t)
         a_des, a_dot_des = np.asarray(a_des, dtype=float), np.asarray(a_dot_des, dtype=float)
-        if not np.all(np.isfinite(est.a)):  # nothing seen yet (a camera beside the team): hold the team still
+        if not _finite(est.a):  # nothing seen yet (a camera beside the team): hold the team still
             return AerialDecision(est, a_des, a_des, np.zeros(5), yaw)
         a_cmd, a_dot_cmd = a_des, a_dot_des
         if self.packing_radius is not None:

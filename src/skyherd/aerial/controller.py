@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import ConfigDict, Field
 
-from skyherd.abstraction.ellipse import MU, S1, S2, THETA, abstract_error, rotation, to_covariance
+from skyherd.abstraction.ellipse import S1, S2, THETA, abstract_error, rotation, to_covariance
 from skyherd.abstraction.field import field_matrix, sigma_dot
 from skyherd.errors import ScenarioError, ShapeCommandError
 from skyherd.model.diffdrive import SCARAB, DiffDrive
@@ -81,13 +81,15 @@ def fastest_robot_speed(a: ArrayLike, a_dot: ArrayLike, extent_sigmas: float) ->
     """
     a = np.asarray(a, dtype=float)
     mu_dot, mat = field_matrix(a, a_dot)
-    scale = extent_sigmas * np.sqrt(np.maximum(a[[S1, S2]], 0.0))
-    reach = np.linalg.norm(mat @ rotation(a[THETA]) * scale, 2)
-    return float(np.hypot(*mu_dot) + reach)
+    _, _, theta, s1, s2 = a.tolist()
+    scale = np.array([extent_sigmas * math.sqrt(max(s1, 0.0)), extent_sigmas * math.sqrt(max(s2, 0.0))])
+    # the spectral norm: the largest singular value (np.linalg.norm(., 2) without its wrapping)
+    reach = np.linalg.svd(mat @ rotation(theta) * scale, compute_uv=False).max()
+    return float(np.hypot(mu_dot[0], mu_dot[1]) + reach)
 
 
 def covariance_to_a_dot(
-    a: NDArray[np.float64], mu_dot: NDArray[np.float64], sig_dot: NDArray[np.float64]
+    a: NDArray[np.float64], mu_dot: ArrayLike, sig_dot: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Write (mu_dot, Sigma_dot) as a_dot in the frame of ``a``; returns (a, a_dot).
 
@@ -96,16 +98,15 @@ def covariance_to_a_dot(
     along the eigenvectors of Sigma_dot, where the off-diagonal vanishes and theta_dot = 0.
     """
     a = a.copy()
-    if a[S1] == a[S2]:
+    _, _, theta, s1, s2 = a.tolist()
+    if s1 == s2:
         _, vec = np.linalg.eigh(sig_dot)
-        a[THETA] = np.arctan2(vec[1, 1], vec[0, 1])
-    r = rotation(a[THETA])
-    body = r.T @ sig_dot @ r
-    a_dot = np.empty(5)
-    a_dot[MU] = mu_dot
-    a_dot[S1], a_dot[S2] = body[0, 0], body[1, 1]
-    a_dot[THETA] = body[0, 1] / (a[S1] - a[S2]) if a[S1] != a[S2] else 0.0
-    return a, a_dot
+        a[THETA] = theta = float(np.arctan2(vec[1, 1], vec[0, 1]))
+    r = rotation(theta)
+    (b00, b01), (_, b11) = (r.T @ sig_dot @ r).tolist()
+    mu_x_dot, mu_y_dot = np.asarray(mu_dot, dtype=float).tolist()
+    theta_dot = b01 / (s1 - s2) if s1 != s2 else 0.0
+    return a, np.array([mu_x_dot, mu_y_dot, theta_dot, b00, b11])
 
 
 class AbstractController:
@@ -135,10 +136,10 @@ class AbstractController:
                 a_dot[S1] += a_dot_des[S2] - a_dot_des[S1]
                 a_dot[S2] += a_dot_des[S1] - a_dot_des[S2]
         else:
-            mu, sig = to_covariance(a_est)
-            mu_des, sig_des = to_covariance(a_des)
-            mu_dot = a_dot_des[MU] + cfg.k_mu * (mu_des - mu)
-            sig_dot = sigma_dot(a_des, a_dot_des) + cfg.k_s * (sig_des - sig)
+            mu, mu_des, mu_dot_des = a_est[:2].tolist(), a_des[:2].tolist(), a_dot_des[:2].tolist()
+            mu_dot = [d + cfg.k_mu * (g - m) for m, g, d in zip(mu, mu_des, mu_dot_des, strict=True)]
+            sig_error = to_covariance(a_des)[1] - to_covariance(a_est)[1]
+            sig_dot = sigma_dot(a_des, a_dot_des) + cfg.k_s * sig_error
             a_out, a_dot = covariance_to_a_dot(a_est, mu_dot, sig_dot)
         if isinstance(cfg.speed_limit, float | int):
             fastest = fastest_robot_speed(a_out, a_dot, cfg.extent_sigmas)

@@ -33,6 +33,7 @@ class AerialRobot:
 
     def __post_init__(self) -> None:
         self.position = np.array(self.config.start, dtype=float)
+        self._blend: tuple[tuple[float, tuple[float, float, float]], NDArray[np.float64]] | None = None
 
     def velocity(self, mu: ArrayLike) -> NDArray[np.float64]:
         """u_A of Eq. 4 for the current mean estimate."""
@@ -41,6 +42,13 @@ class AerialRobot:
         u_a: NDArray[np.float64] = np.asarray(self.config.gains) * (target - self.position)
         return u_a
 
+    def blend(self, dt: float) -> NDArray[np.float64]:
+        """1 - exp(-K dt): the fraction of the way to a held target covered in dt (per axis)."""
+        key = (dt, self.config.gains)
+        if self._blend is None or self._blend[0] != key:  # computed once per dt (and gains)
+            self._blend = (key, 1.0 - np.exp(-np.asarray(self.config.gains) * dt))
+        return self._blend[1]
+
     def step(self, mu: ArrayLike, dt: float, z_des: float | None = None) -> NDArray[np.float64]:
         """Advance by dt, exactly for a target held constant over the step; returns the new position.
 
@@ -48,7 +56,6 @@ class AerialRobot:
         z = self.config.z_des if z_des is None else z_des
         mu = np.asarray(mu)
         target = np.array([mu[0], mu[1], z], dtype=np.float64)
-        blend = 1.0 - np.exp(-np.asarray(self.config.gains) * dt)
-        position: NDArray[np.float64] = self.position + blend * (target - self.position)
+        position: NDArray[np.float64] = self.position + self.blend(dt) * (target - self.position)
         self.position = position
         return position

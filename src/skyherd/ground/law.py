@@ -125,16 +125,21 @@ def robot_step(
             neighbours = SensedNeighbours(np.asarray(q), np.empty((0, 2)))
         u_hat, hold = neighbours.avoidance(config.avoidance)
     mu_dot, mat = field_of(a, a_dot, config.law)
-    u_tilde = apply_field(q, a[:2], mu_dot, mat)
-    if hold is not None and np.any(hold):
+    held = None if hold is None else np.asarray(hold, dtype=bool)
+    if held is not None and held.any():
         # a robot in danger keeps the non-compressive part of the field: it never brings two of them closer
-        held = apply_field(q, a[:2], mu_dot, noncompressive_part(mat))
-        u_tilde = np.where(np.asarray(hold, dtype=bool)[..., None], held, u_tilde)
+        u_held = apply_field(q, a[:2], mu_dot, noncompressive_part(mat))
+        if held.all():
+            u_tilde = u_held
+        else:
+            u_tilde = np.where(held[..., None], u_held, apply_field(q, a[:2], mu_dot, mat))
+    else:
+        u_tilde = apply_field(q, a[:2], mu_dot, mat)
     if u_hat is None:
         u_hat = np.zeros_like(u_tilde)
         u = u_tilde
     else:
-        u = u_tilde + u_hat
+        u = np.add(u_tilde, u_hat, order="F")  # each component contiguous (what Eq. 3 reads)
     robot = config.robot
     v, omega = reference_to_unicycle(u, heading, robot.offset)
     left, right = apply_motor_limits(*unicycle_to_wheels(v, omega, robot.wheel_base), robot)

@@ -58,7 +58,7 @@ def apply_motor_limits(left: Array, right: Array, robot: DiffDrive) -> tuple[Arr
        speed it can hold, 0 below v_min / 2 and v_min (same sign) from there up to v_min.
     """
     top = np.maximum(np.abs(left), np.abs(right))
-    if np.any(top > robot.wheel_speed_max):
+    if (top > robot.wheel_speed_max).any():
         scale = robot.wheel_speed_max / np.maximum(top, robot.wheel_speed_max)
         left, right = left * scale, right * scale
     if robot.v_min > 0:

@@ -39,7 +39,7 @@ def half_turn(half: Array) -> tuple[Array, Array, Array]:
     The turn per step is small; for |x| <= 0.25 a Taylor series of a few terms (as many as 1e-16 needs)
     is cheaper than sin and cos; larger turns use them.
     """
-    x_max = float(np.max(np.abs(half))) if half.size else 0.0
+    x_max = float(np.abs(half).max()) if half.size else 0.0
     terms = _terms_needed(x_max)
     if x_max < 0.25 and terms:
         x2 = half * half
