@@ -111,9 +111,15 @@ class TeamModel:
         n = q.shape[0]
         if n <= PAIRS_BELOW:
             i, j = np.triu_indices(n, 1)
-            self.diffs: Array | None = (self.d[i] - self.d[j]).T.copy()
+            diffs = self.d[i] - self.d[j]
+            norms = np.hypot(diffs[:, 0], diffs[:, 1])
+            order = np.argsort(norms)
+            self.diffs: Array | None = diffs[order].T.copy()
+            """(2, P) differences of every pair, nearest pairs first."""
+            self._norms = norms[order]
         else:
             self.diffs = None
+            self._norms = np.empty(0)
         self.closest = self.min_separation(np.eye(2))
         """The smallest distance between two observed robots, m: after a map M every pair is at least
         lambda_min(M) times it apart and the closest is at most lambda_max(M) times it apart."""
@@ -148,10 +154,16 @@ class TeamModel:
         out: Array = mu + self.d @ m.T
         return out
 
-    def min_separation(self, m: Array) -> float:
-        """Smallest distance between two robots after the map M."""
+    def min_separation(self, m: Array, within: float = math.inf) -> float:
+        """Smallest distance between two robots after the map M. With ``within`` (m; M's smallest
+        eigenvalue times it bounds from below what a pair observed farther apart than it can become), only
+        the pairs observed nearer are measured; the result is then exact if it is below
+        lambda_min(M) ``within``, and a lower bound above it."""
         if self.diffs is not None:
-            v = m @ self.diffs
+            k = self.diffs.shape[1] if math.isinf(within) else int(np.searchsorted(self._norms, within))
+            if k == 0:
+                return math.inf
+            v = m @ self.diffs[:, :k]
             return float(np.sqrt(np.min(v[0] ** 2 + v[1] ** 2)))
         pts = self.d @ m.T
         dist, _ = cKDTree(pts).query(pts, k=2)
@@ -355,6 +367,8 @@ class AbstractPlanner:
         self._centers = obstacles.centers
         self._reach2 = (obstacles.radii + grow) ** 2
         self.checks = 0
+        self.passage_axis = 0.0
+        """The orientation u (rad) of the last passage shape found (a search again looks near it)."""
         self.s_max = 50.0 if config.s_max is None else float(config.s_max)
         """Largest variance of an axis in the current plan (``derived_s_max``), m^2."""
         self.separation_needed = config.separation + 0.5 * config.margin
@@ -413,7 +427,8 @@ class AbstractPlanner:
             return True
         if (h + r) * team.closest < need:
             return False
-        return team.min_separation(m) >= need
+        # a pair observed at least need / lambda_min apart stays at least need apart
+        return team.min_separation(m, within=need / (h - r)) >= need
 
     def derived_s_max(self, team: TeamModel, goal: Array) -> float:
         """The largest variance an axis may have: ``config.s_max``, or four times the variance of one file of
@@ -520,7 +535,7 @@ class AbstractPlanner:
         leg = here[None, :]
         for _ in range(2):
             leg, turned = self._turn_checked(team, here, float(entry[2]))
-            e2, x2 = self.passage(turned, gap, leg[-1])
+            e2, x2 = self.passage(turned, gap, leg[-1], around=self.passage_axis)
             moved = abs((float(e2[2] - entry[2]) + math.pi / 2) % math.pi - math.pi / 2)
             entry, exit_ = e2, x2
             if moved < 2e-3:
@@ -646,7 +661,11 @@ class AbstractPlanner:
         return [g for _, g in sorted(out.values(), key=lambda mg: float((np.array(mg[1][:2]) - p0) @ seg))]
 
     def passage(
-        self, team: TeamModel, gap: tuple[float, float, float, float, float], here: Array
+        self,
+        team: TeamModel,
+        gap: tuple[float, float, float, float, float],
+        here: Array,
+        around: float | None = None,
     ) -> tuple[Array, Array]:
         """Entry and exit states of a gap: the team sheared and stretched by a symmetric map
         M = alpha u u^T + beta v v^T (the map of a path at fixed axes) so that every robot's disc, grown by
@@ -688,9 +707,12 @@ class AbstractPlanner:
         b_lo = math.sqrt(s_min**2 / self.s_max / lam[1])
         betas = np.geomspace(b_lo, 1.5, 64)
         b2 = betas**2
-        thetas = psi + np.concatenate(
-            [np.linspace(-math.pi / 2, math.pi / 2, 90, endpoint=False), np.linspace(-0.05, 0.05, 101)]
-        )
+        if around is None:
+            thetas = psi + np.concatenate(
+                [np.linspace(-math.pi / 2, math.pi / 2, 90, endpoint=False), np.linspace(-0.05, 0.05, 101)]
+            )
+        else:  # a search again for a slightly changed team: near the axis found before
+            thetas = around + np.linspace(-0.02, 0.02, 41)
         best: tuple[float, float, float, float] | None = None
         for th in thetas:
             u = np.array([math.cos(th), math.sin(th)])
@@ -731,6 +753,7 @@ class AbstractPlanner:
                 f"of the team fits it with every robot {cfg.separation:g} m apart, margin {cfg.margin:g} m"
             )
         reach, th, al, be = best
+        self.passage_axis = th
         u = np.array([math.cos(th), math.sin(th)])
         v = np.array([-u[1], u[0]])
         m = al * np.outer(u, u) + be * np.outer(v, v)
