@@ -30,13 +30,17 @@ def nearest_representative(a: ArrayLike, theta_ref: float) -> NDArray[np.float64
     so that |theta - theta_ref| <= pi/4.
     """
     out = np.array(a, dtype=float, copy=True)
-    turns = (float(theta_ref) - float(out[THETA])) / (math.pi / 2)
+    out[THETA], out[S1], out[S2] = _nearest(float(out[THETA]), float(out[S1]), float(out[S2]), theta_ref)
+    return out
+
+
+def _nearest(theta: float, s1: float, s2: float, theta_ref: float) -> tuple[float, float, float]:
+    """(theta, s1, s2) of ``nearest_representative``, on floats."""
+    turns = (float(theta_ref) - theta) / (math.pi / 2)
     # the nearest whole number of quarter turns, ties to even (as np.round); NaN stays NaN
     k = float(round(turns)) if math.isfinite(turns) else float(np.round(turns))
-    out[THETA] += k * math.pi / 2
-    if int(k) % 2:
-        out[S1], out[S2] = out[S2], out[S1]
-    return out
+    theta += k * math.pi / 2
+    return (theta, s2, s1) if int(k) % 2 else (theta, s1, s2)
 
 
 def rotation(theta: float) -> NDArray[np.float64]:
@@ -65,10 +69,10 @@ def from_covariance(mu: ArrayLike, sigma: ArrayLike, theta_ref: float | None = N
     mean = 0.5 * (sxx + syy)
     radius = float(np.hypot(0.5 * (sxx - syy), sxy))
     mu = np.asarray(mu)
-    a = np.array([mu[0], mu[1], theta0, mean + radius, mean - radius], dtype=np.float64)
+    theta, s1, s2 = theta0, mean + radius, mean - radius
     if theta_ref is not None:
-        a = nearest_representative(a, theta_ref)
-    return a
+        theta, s1, s2 = _nearest(theta, s1, s2, theta_ref)
+    return np.array([mu[0], mu[1], theta, s1, s2], dtype=np.float64)
 
 
 def abstract_error(a: ArrayLike, a_des: ArrayLike) -> NDArray[np.float64]:

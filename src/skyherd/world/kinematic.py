@@ -25,10 +25,13 @@ _SERIES_TERMS = (
 )
 
 
+_FACTORIALS = tuple((k, 2 * k + 2, math.factorial(2 * k + 2)) for k in range(1, 7))
+
+
 def _terms_needed(x_max: float) -> int:
     """Terms of the cos / sinc series whose truncation error x^(2k+2)/(2k+2)! is below 1e-16 at x_max."""
-    for k in range(1, 7):
-        if x_max ** (2 * k + 2) / math.factorial(2 * k + 2) < 1e-16:
+    for k, power, factorial in _FACTORIALS:
+        if x_max**power / factorial < 1e-16:
             return k
     return 0
 
