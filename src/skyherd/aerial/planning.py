@@ -10,6 +10,11 @@ then checked independently by integrating dM/dt = A M along it (``check_plan``),
 check fails. Every predicted robot's disc, grown by ``margin`` (the room left for avoidance and estimation
 error), must be clear of the obstacles and of every other robot.
 
+A wall's gap is passed at a **passage shape** (a shear and stretch of the team that fits the opening with
+every pair apart, ``AbstractPlanner.passage``); an elongated team contracts in place to a nearly round
+shape before it turns (a turning file would sweep its ends through the walls), so a path through doors
+at different angles is: contract, turn nearly round, stretch to the next door's shape, pass it.
+
 The planner is OMPL's (RRT-Connect by default; ``ompl.base`` / ``ompl.geometric``). The path is
 time-parameterised so that the fastest robot (bounded from the abstract state as the controller bounds it,
 ``controller.fastest_robot_speed``) moves at ``speed`` times the controller's speed limit, and it is
@@ -535,7 +540,10 @@ class AbstractPlanner:
         leg = here[None, :]
         for _ in range(2):
             leg, turned = self._turn_checked(team, here, float(entry[2]))
-            e2, x2 = self.passage(turned, gap, leg[-1], around=self.passage_axis)
+            try:
+                e2, x2 = self.passage(turned, gap, leg[-1], around=self.passage_axis)
+            except PlanningError:  # none near the axis found before: search all round again
+                e2, x2 = self.passage(turned, gap, leg[-1])
             moved = abs((float(e2[2] - entry[2]) + math.pi / 2) % math.pi - math.pi / 2)
             entry, exit_ = e2, x2
             if moved < 2e-3:
@@ -800,9 +808,15 @@ class AbstractPlanner:
         lows = [x0, y0] + ([] if fixed_theta else [-math.pi])
         highs = [x1, y1] + ([] if fixed_theta else [math.pi])
         if not cfg.rigid:
-            lo = math.log(s_min**2 / self.s_max)
+            # the shapes this leg may take: up to twice its ends' largest variance or four times the team's
+            # (a squeeze to half its width and a stretch to twice its length), within s_max: a space no
+            # wider than the leg needs samples valid shapes more often
+            lam = float(np.linalg.eigvalsh(team.sigma0)[-1])
+            top = max(2.0 * float(max(a_from[3], a_from[4], a_to[3], a_to[4])), 4.0 * lam)
+            hi = min(self.s_max, top)
+            lo = math.log(s_min**2 / hi)
             lows += [lo, lo]
-            highs += [math.log(self.s_max)] * 2
+            highs += [math.log(hi)] * 2
         for i, (lo_i, hi_i) in enumerate(zip(lows, highs, strict=True)):
             bounds.setLow(i, lo_i)
             bounds.setHigh(i, hi_i)
