@@ -73,6 +73,12 @@ def test_the_guidance_field_leads_through_the_gap() -> None:
     assert 1.4 < crossing[1] < 2.6  # through the gap, not the wall
     # the geodesic distance is the way round the wall's end, longer than the straight 4 m
     assert field.geodesic(start)[0] > 7.0
+    # the grid's free cells are those whose centre is epsilon + margin clear, by the exact clearance
+    centres = field.centre(np.arange(field.free.size))
+    exact = obs.clearance(centres).reshape(field.shape)
+    np.testing.assert_array_equal(field.free, exact >= 0.3)
+    near = np.abs(exact) < 1.0
+    np.testing.assert_allclose(field.clearance_grid[near], exact[near], atol=1e-12)
 
 
 def drive_head_on(avoidance: bool) -> tuple[float, np.ndarray, np.ndarray]:

@@ -10,11 +10,11 @@ slots.
 
 Each robot's preferred velocity comes from **global guidance**: one geodesic distance field to the goal
 region on an occupancy grid of the obstacle map inflated by epsilon + margin (the cells' signed clearance
-from ``ObstacleMap.clearance``; scipy's ``csgraph.dijkstra`` on the 8-connected grid, all slots as sources
-at once, with predecessors). A robot whose own slot is in sight (the straight segment to it free on the
-grid) drives straight at it, slowing down over its last ``arrive`` seconds; otherwise it aims at the
-furthest point it sees up to ``lookahead`` metres ahead of its cell along the shortest path to the goal
-region.
+from ``ObstacleMap.clearance`` near the obstacles, a distance transform further away; scipy's
+``csgraph.dijkstra`` on the 8-connected grid, all slots as sources at once, with predecessors). A robot
+whose own slot is in sight (the straight segment to it free on the grid) drives straight at it, slowing
+down over its last ``arrive`` seconds; otherwise it aims at the furthest point it sees up to
+``lookahead`` metres ahead of its cell along the shortest path to the goal region.
 
 **Local avoidance** is sampling-based reciprocal velocity obstacles (RVO, van den Berg, Lin and Manocha,
 ICRA 2008), vectorised over robots, candidates and neighbours: every robot scores a fixed set of candidate
@@ -41,6 +41,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+import shapely
 from numpy.typing import NDArray
 from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
@@ -175,8 +176,7 @@ class GuidanceField:
         ys = y0 + res * (np.arange(ny) + 0.5)
         gx, gy = np.meshgrid(xs, ys, indexing="ij")
         centres = np.column_stack([gx.ravel(), gy.ravel()])
-        clear = obstacles.clearance(centres) if not obstacles.empty else np.full(centres.shape[0], 1e6)
-        self.clearance_grid = np.minimum(clear, 1e6).reshape(self.shape)
+        self.clearance_grid = self._clearance(obstacles, centres, inflate + 1.0)
         self.free = self.clearance_grid >= inflate
         if not self.free.any():
             raise ScenarioError(f"no free space on the map once the obstacles are grown by {inflate:g} m")
@@ -193,6 +193,22 @@ class GuidanceField:
         """Geodesic distance (m) from each cell (flat index) to the nearest source; inf if unreachable."""
         self.pred = pred
         """The next cell towards the nearest source (flat index; negative at a source or unreachable)."""
+
+    def _clearance(self, obstacles: ObstacleMap, centres: Array, band: float) -> Array:
+        """Signed clearance of the cell centres: exact (``ObstacleMap.clearance``) within ``band`` of an
+        obstacle's boundary, elsewhere the distance transform of the blocked cells (scipy's
+        ``distance_transform_edt``; its error, under a cell, cannot change whether such a cell is free)."""
+        if obstacles.empty:
+            return np.full(self.shape, 1e6)
+        blocked = shapely.contains_xy(obstacles.geometry(), centres[:, 0], centres[:, 1]).reshape(self.shape)
+        outside = ndimage.distance_transform_edt(~blocked) * self.res
+        inside = ndimage.distance_transform_edt(blocked) * self.res
+        clear = np.where(blocked, -inside, outside)
+        near = (np.abs(clear) < band + self.res).ravel()
+        flat = clear.ravel()
+        flat[near] = obstacles.clearance(centres[near])
+        out: Array = np.minimum(flat, 1e6).reshape(self.shape)
+        return out
 
     def _graph(self) -> Any:
         nx, ny = self.shape
