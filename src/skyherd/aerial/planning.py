@@ -57,7 +57,7 @@ PASSAGE_SLACK = 1.05
 """A passage shape keeps every pair this many times the needed separation apart."""
 
 ROUNDISH = 1.1
-"""Largest s_max / s_min ratio of a team that turns in place; a more elongated one contracts first."""
+"""Largest max(s1, s2) / min(s1, s2) of a team that turns in place; a more elongated one contracts first."""
 
 TURN_RATIO = 1.05
 """Shape ratio a team contracts to before a turn: nearly round (a turn sweeps almost nothing and shears
@@ -294,7 +294,7 @@ def _covariances(states: Array) -> tuple[Array, Array]:
 
 
 def _ratio(a: Array) -> float:
-    """s_max / s_min of a state: 1 for a round team."""
+    """max(s1, s2) / min(s1, s2) of a state: 1 for a round team."""
     return float(max(a[3], a[4]) / min(a[3], a[4]))
 
 
@@ -566,7 +566,7 @@ class AbstractPlanner:
     def turn_in_place(
         self, team: TeamModel, here: Array, theta: float, toward: Array, deadline: float
     ) -> tuple[list[Array], TeamModel]:
-        """Legs that turn the team in place to ``theta``: an elongated team (s_max / s_min above
+        """Legs that turn the team in place to ``theta``: an elongated team (max(s1, s2) / min(s1, s2) above
         ``ROUNDISH``) first contracts at its orientation to a nearly round shape (``contract``), since a
         turning file sweeps its ends through the room. Returns the legs and the team as predicted after."""
         legs: list[Array] = []
