@@ -465,7 +465,7 @@ def run_navigation(
             break
         if k % every == 0:
             history.append(q)
-            if len(history) == history.maxlen:
+            if len(history) == history.maxlen and held_since is None:
                 away = gap > config.at_slot
                 stuck = away & (np.hypot(*(q - history[0]).T) < config.stuck_distance)
                 if away.any() and np.array_equal(stuck, away):
