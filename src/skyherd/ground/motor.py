@@ -46,7 +46,12 @@ def reference_to_unicycle(u: Array, heading: Array, offset: float) -> tuple[Arra
     """Eq. 3 inverted (MATH.md section 5): v = c ux + s uy, omega = (-s ux + c uy) / L."""
     c, s = heading[..., 0], heading[..., 1]
     ux, uy = u[..., 0], u[..., 1]
-    return c * ux + s * uy, (c * uy - s * ux) / offset
+    v = c * ux
+    v += s * uy
+    omega = c * uy
+    omega -= s * ux
+    omega /= offset
+    return v, omega
 
 
 def apply_motor_limits(left: Array, right: Array, robot: DiffDrive) -> tuple[Array, Array]:

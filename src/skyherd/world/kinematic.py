@@ -92,15 +92,25 @@ class KinematicWorld(PlanarState):
         cos, sin, sinc = half_turn((0.5 * dt) * omega)
         qx, qy = self._q[0, rows], self._q[1, rows]
         c, s = self._h[0, rows], self._h[1, rows]
-        # the chord of the arc points along the heading turned by half the step's angle
-        mid_c = c * cos - s * sin
-        mid_s = s * cos + c * sin
-        new_c = mid_c * cos - mid_s * sin
-        new_s = mid_s * cos + mid_c * sin
+        # the chord of the arc points along the heading turned by half the step's angle: mid = R(x) h,
+        # new = R(x) mid (each sum formed in place on its first product; the same operations)
+        mid_c = c * cos
+        mid_c -= s * sin
+        mid_s = s * cos
+        mid_s += c * sin
+        new_c = mid_c * cos
+        new_c -= mid_s * sin
+        new_s = mid_s * cos
+        new_s += mid_c * sin
         chord = v * sinc
         chord *= dt
         off = self.robot.offset
-        qx += chord * mid_c + off * (new_c - c)
-        qy += chord * mid_s + off * (new_s - s)
+        # q += chord mid + L (new - h)
+        for q_row, mid, new, old in ((qx, mid_c, new_c, c), (qy, mid_s, new_s, s)):
+            turn = new - old
+            turn *= off
+            move = chord * mid
+            move += turn
+            q_row += move
         c[...] = new_c
         s[...] = new_s
