@@ -111,6 +111,6 @@ class KinematicWorld(PlanarState):
             turn *= off
             move = chord * mid
             move += turn
-            q_row += move
+            np.add(q_row, move, out=q_row)  # into the state (q_row is a view of it)
         c[...] = new_c
         s[...] = new_s
