@@ -132,8 +132,9 @@ def run(
 ) -> None:
     """Run SCENARIO (a built-in name or a TOML file) and write trajectory.npz, summary.json and figures.
 
-    Built-in scenarios: sinusoid (25 robots, the paper's time-varying trajectory) and waypoints (4 robots,
-    the paper's two way-points).
+    Built-in scenarios (``skyherd scenarios`` lists them all): sinusoid (25 robots, the paper's time-varying
+    trajectory), waypoints (4 robots, the paper's two way-points), crowd and wide, and the planning scenarios
+    corridor, forest and doors (obstacles; the aerial robot plans the path, docs/planning.md).
     """
     sc = with_command_line(
         load_scenario(scenario),
