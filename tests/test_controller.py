@@ -110,6 +110,12 @@ def test_speed_bound_and_covariance_command_are_their_formulas_bit_for_bit(rng: 
         np.testing.assert_array_equal(got.view(np.uint64), want_dot.view(np.uint64))
 
 
+def test_speed_bound_of_a_non_finite_command_fails_as_numpy_does() -> None:
+    """A NaN in the command goes through np.linalg.svd, which refuses it (as np.linalg.norm did)."""
+    with pytest.raises(np.linalg.LinAlgError):
+        fastest_robot_speed(np.array([0.0, 0.0, 0.0, 1.0, 0.5]), np.full(5, np.nan), 2.5)
+
+
 @pytest.mark.parametrize("s1, s2", [(0.0, 1.0), (1.0, -0.5), (-1.0, -1.0)])
 def test_impossible_shape_commands_are_rejected(s1: float, s2: float) -> None:
     with pytest.raises(ShapeCommandError, match="positive"):

@@ -83,9 +83,30 @@ def fastest_robot_speed(a: ArrayLike, a_dot: ArrayLike, extent_sigmas: float) ->
     mu_dot, mat = field_matrix(a, a_dot)
     _, _, theta, s1, s2 = a.tolist()
     scale = np.array([extent_sigmas * math.sqrt(max(s1, 0.0)), extent_sigmas * math.sqrt(max(s2, 0.0))])
-    # the spectral norm: the largest singular value (np.linalg.norm(., 2) without its wrapping)
-    reach = np.linalg.svd(mat @ rotation(theta) * scale, compute_uv=False).max()
+    reach = _spectral_norm(mat @ rotation(theta) * scale)
     return float(np.hypot(mu_dot[0], mu_dot[1]) + reach)
+
+
+try:  # numpy's LAPACK singular values (gesdd), which np.linalg.svd(compute_uv=False) calls
+    from numpy.linalg import _umath_linalg
+
+    _SINGULAR_VALUES = getattr(_umath_linalg, "svd", None)
+except ImportError:  # pragma: no cover - numpy's layout
+    _SINGULAR_VALUES = None
+
+
+def _spectral_norm(m: NDArray[np.float64]) -> float:
+    """||m||_2 of a 2 x 2 matrix, the value of ``np.linalg.norm(m, 2)`` to the last bit.
+
+    Its largest singular value from numpy's own LAPACK call, without np.linalg's checks and error-state
+    setup around it (most of its cost on a 2 x 2); a matrix that is not finite, or an SVD that did not
+    converge, goes through ``np.linalg.svd`` and its errors.
+    """
+    if _SINGULAR_VALUES is not None and all(map(math.isfinite, m.ravel().tolist())):
+        top = float(_SINGULAR_VALUES(m).max())
+        if math.isfinite(top):
+            return top
+    return float(np.linalg.svd(m, compute_uv=False).max())
 
 
 def covariance_to_a_dot(
