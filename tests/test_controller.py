@@ -145,3 +145,20 @@ def test_malformed_broadcasts_are_rejected(mutate, match) -> None:
     data = Broadcast(stamp=0.0, a=np.ones(5), a_dot=np.zeros(5)).to_bytes()
     with pytest.raises(MessageError, match=match):
         Broadcast.from_bytes(mutate(data))
+
+
+def test_flight_law_steps_exactly_for_each_dt() -> None:
+    """Eq. 4 held over dt: q_A moves by (1 - exp(-K dt)) of the way to the target, whatever dt each step
+    takes (the blend is kept per dt)."""
+    from skyherd.aerial.flight import AerialRobot, FlightConfig
+
+    cfg = FlightConfig(gains=(1.0, 2.0, 0.5), z_des=3.0)
+    robot = AerialRobot(cfg)
+    for dt in (0.02, 0.02, 0.05, 0.02, 1.0):
+        before = robot.position.copy()
+        target = np.array([1.0, -2.0, 3.0])
+        after = robot.step(target[:2], dt)
+        want = before + (1.0 - np.exp(-np.array(cfg.gains) * dt)) * (target - before)
+        np.testing.assert_array_equal(after, want)
+    z0 = robot.position[2]
+    assert robot.step(np.zeros(2), 0.1, z_des=5.0)[2] == z0 + (1.0 - np.exp(-0.5 * 0.1)) * (5.0 - z0)
