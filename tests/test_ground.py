@@ -21,7 +21,6 @@ from skyherd.ground import (
     unicycle_to_wheels,
     wheels_to_unicycle,
 )
-from skyherd.model.diffdrive import SCARAB
 from skyherd.transport.broadcast import Broadcast
 from skyherd.world.kinematic import KinematicWorld, half_turn
 
@@ -133,26 +132,3 @@ def test_ground_robot_api_poses_in_wheels_out() -> None:
     assert left > right
     q = reference_point(np.zeros(2), np.array([1.0, 0.0]), robot.robot.offset)
     assert q[0] == pytest.approx(robot.robot.offset)
-
-
-@pytest.mark.parametrize("turn", [0.0, 1e-9, 0.3, 3.0, 40.0])
-def test_the_compiled_world_step_is_the_numpy_step_bit_for_bit(turn: float) -> None:
-    """One compiled pass (numba) moves every robot exactly as the numpy step does: straight, nearly
-    straight (sin x / x near 0), small turns (the series, with as many terms as the largest turn needs)
-    and large ones (cos and sin), on a block of rows."""
-    from skyherd.abstraction import triad_kernel
-
-    assert triad_kernel.available()
-    rng = np.random.default_rng(11)
-    n = 300
-    pose = np.column_stack([rng.normal(size=(n, 2)), rng.uniform(-np.pi, np.pi, n)])
-    compiled, reference = KinematicWorld(pose, SCARAB), KinematicWorld(pose, SCARAB)
-    rows = slice(20, 270)
-    for _ in range(5):
-        mean = rng.normal(0.0, 0.2, 250)
-        spread = turn * SCARAB.wheel_base * rng.uniform(-1, 1, 250) * rng.uniform(0, 1, 250) ** 3
-        left, right = mean - spread / 2, mean + spread / 2
-        compiled.step(left, right, 0.02, rows)
-        reference.step_numpy(left, right, 0.02, rows)
-        np.testing.assert_array_equal(compiled.q.view(np.uint64), reference.q.view(np.uint64))
-        np.testing.assert_array_equal(compiled.heading.view(np.uint64), reference.heading.view(np.uint64))

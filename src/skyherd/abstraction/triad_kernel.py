@@ -65,9 +65,6 @@ def _compile() -> dict[str, Callable[..., Any]] | None:
         pairs, dx, dy, d2, mx, my, near, _danger, act = select_pairs(x, y, cand, 0.25, 0.2025)
         ak, ok, _done = find_thirds(x, y, pairs, dx, dy, mx, my, near, act, 1.0, 0.2704, 100)
         triad_lambdas(x, y, pairs, dx, dy, d2, act, ak, ok, 0.8, 0.5, 0.1)
-        turn_bound(x, y, 0.3, 0.01)
-        h = np.ones(3)
-        arc_step(x, y, x.copy(), y.copy(), h, h.copy(), 0.3, 0.01, 0.02, 0.1, 2, True, y, y)
     except Exception as exc:  # noqa: BLE001 - any compiler failure means: use numpy
         _STATE["reason"] = f"numba could not compile the triad kernels ({type(exc).__name__}: {exc})"
         return None
@@ -77,8 +74,6 @@ def _compile() -> dict[str, Callable[..., Any]] | None:
         "select_pairs": select_pairs,
         "find_thirds": find_thirds,
         "triad_lambdas": triad_lambdas,
-        "turn_bound": turn_bound,
-        "arc_step": arc_step,
     }
 
 
@@ -434,70 +429,3 @@ def triad_lambdas(
             u[k, 1] += lt * w[t, 5]
             c += 1
     return u, tri, out
-
-
-@_jit
-def turn_bound(left: Array, right: Array, wheel_base: float, half_dt: float) -> float:
-    """max |x| of the half-step turns x = (dt / 2) (right - left) / b (NaN if any is NaN): how many terms
-    ``world.kinematic.half_turn`` takes."""
-    best = 0.0
-    for v in range(left.size):
-        x = abs(half_dt * ((right[v] - left[v]) / wheel_base))
-        if x != x:
-            return float(x)
-        if x > best:
-            best = x
-    return best
-
-
-@_jit
-def arc_step(
-    left: Array,
-    right: Array,
-    qx: Array,
-    qy: Array,
-    c: Array,
-    s: Array,
-    wheel_base: float,
-    half_dt: float,
-    dt: float,
-    offset: float,
-    terms: int,
-    series: bool,
-    neg_cos: Array,
-    neg_sinc: Array,
-) -> None:
-    """``world.kinematic.KinematicWorld.step`` robot by robot, in place: the same operations in the same
-    order (wheels to (v, omega), the half turn's cos and sinc by ``terms`` terms of their series, or by
-    cos and sin when not ``series``, the arc, the reference point). ``neg_cos`` and ``neg_sinc`` are the
-    series' coefficients, negated."""
-    for v in range(left.size):
-        lv, rv = left[v], right[v]
-        speed = 0.5 * (lv + rv)
-        half = half_dt * ((rv - lv) / wheel_base)
-        if series:
-            x2 = half * half
-            cos = 1.0 - x2 * -neg_cos[terms - 1]
-            sinc = 1.0 - x2 * -neg_sinc[terms - 1]
-            for t in range(terms - 2, -1, -1):
-                cos *= x2
-                cos *= neg_cos[t]
-                cos += 1.0
-                sinc *= x2
-                sinc *= neg_sinc[t]
-                sinc += 1.0
-            sin = half * sinc
-        else:
-            cos, sin = math.cos(half), math.sin(half)
-            sinc = 1.0 if abs(half) < 1e-8 else sin / half
-        c0, s0 = c[v], s[v]
-        mid_c = c0 * cos - s0 * sin
-        mid_s = s0 * cos + c0 * sin
-        new_c = mid_c * cos - mid_s * sin
-        new_s = mid_s * cos + mid_c * sin
-        chord = speed * sinc
-        chord *= dt
-        qx[v] += chord * mid_c + (new_c - c0) * offset
-        qy[v] += chord * mid_s + (new_s - s0) * offset
-        c[v] = new_c
-        s[v] = new_s

@@ -13,7 +13,6 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from skyherd.abstraction import triad_kernel
 from skyherd.errors import ConfigurationError
 from skyherd.model.diffdrive import DiffDrive, wheels_to_unicycle
 from skyherd.world.state import PlanarState
@@ -25,9 +24,6 @@ _SERIES_TERMS = (
     (1 / 6, 1 / 20, 1 / 42, 1 / 72, 1 / 110, 1 / 156),
 )
 
-
-_NEGATED_TERMS = tuple(np.array([-c for c in coeffs]) for coeffs in _SERIES_TERMS)
-"""The series' coefficients, negated, for ``triad_kernel.arc_step`` (``acc *= -c`` as ``half_turn``)."""
 
 _FACTORIALS = tuple((k, 2 * k + 2, math.factorial(2 * k + 2)) for k in range(1, 7))
 
@@ -91,28 +87,7 @@ class KinematicWorld(PlanarState):
 
     def step(self, left: Array, right: Array, dt: float, rows: slice = slice(None)) -> None:
         """Hold the wheel speeds of robots ``rows`` for dt: each axle moves along its exact arc and its
-        heading turns by omega dt; the reference point, L ahead of the axle, follows.
-
-        With numba, one compiled pass over the robots does exactly these operations
-        (``abstraction.triad_kernel.arc_step``, bit for bit; a step of a small team is otherwise mostly
-        the fixed cost of some fifty numpy calls); without it, numpy (``step_numpy``)."""
-        kern = triad_kernel.kernels()
-        left, right = np.asarray(left, dtype=float), np.asarray(right, dtype=float)
-        if kern is None or left.ndim != 1 or right.shape != left.shape:
-            self.step_numpy(left, right, dt, rows)
-            return
-        wheel_base, half_dt = self.robot.wheel_base, 0.5 * dt
-        x_max = float(kern["turn_bound"](left, right, wheel_base, half_dt)) if left.size else 0.0
-        terms = _terms_needed(x_max)
-        qx, qy = self._q[0, rows], self._q[1, rows]
-        c, s = self._h[0, rows], self._h[1, rows]
-        series = bool(x_max < 0.25 and terms)
-        neg_c, neg_s = _NEGATED_TERMS
-        off = self.robot.offset
-        kern["arc_step"](left, right, qx, qy, c, s, wheel_base, half_dt, dt, off, terms, series, neg_c, neg_s)
-
-    def step_numpy(self, left: Array, right: Array, dt: float, rows: slice = slice(None)) -> None:
-        """``step`` in numpy: the reference of the compiled pass, and the step without numba."""
+        heading turns by omega dt; the reference point, L ahead of the axle, follows."""
         v, omega = wheels_to_unicycle(left, right, self.robot.wheel_base)
         cos, sin, sinc = half_turn((0.5 * dt) * omega)
         qx, qy = self._q[0, rows], self._q[1, rows]
