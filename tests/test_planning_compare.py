@@ -13,6 +13,7 @@ from skyherd.cli import cli, compare  # noqa: F401  (importing it registers the 
 from skyherd.errors import ScenarioError
 from skyherd.sim.planning_compare import (
     aggregate_planning,
+    failure_kind,
     method_scenario,
     planning_trial,
     run_planning_campaign,
@@ -90,7 +91,8 @@ def test_the_team_passes_a_gap_the_rigid_formation_cannot_and_the_campaign_resum
     assert second == first and again == [2]  # read back, nothing run again
     rows = {r["method"]: r for r in aggregate_planning(first)}
     assert rows["abstraction"]["success_rate"] == 1.0 and rows["rigid"]["success_rate"] == 0.0
-    assert rows["rigid"]["failures"] == {rigid["reason"][:160]: 1}
+    assert rows["rigid"]["failures"] == {failure_kind(rigid["reason"]): 1}
+    assert failure_kind("stalled at t = 187.0 s: 12 robots, 1e-3") == "stalled at t = # s: # robots, #"
 
 
 def test_a_rigid_formation_passes_a_gap_wide_enough_for_it(tmp_path: Path) -> None:

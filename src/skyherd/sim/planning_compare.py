@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import time
 import warnings
 from collections.abc import Callable
@@ -241,10 +242,17 @@ def _stat(values: list[float], how: Callable[[Any], Any]) -> float | None:
     return float(how(values)) if values else None
 
 
+def failure_kind(reason: str) -> str:
+    """A failure's reason with its numbers replaced by #, so that the same failure on different seeds (other
+    goals, times, counts) is counted as one kind (at most 120 characters)."""
+    return re.sub(r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?", "#", reason)[:120]
+
+
 def aggregate_planning(trials: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per (scenario, N, method): successes and rate (over the trials whose map could be made),
     trials with any contact, total contacts, time to goal (median, max), path lengths (mean), plan times
-    (median of the trials' medians, max) and replans, and the most common failure reasons."""
+    (median of the trials' medians, max) and replans, and the most common kinds of failure
+    (``failure_kind``)."""
     groups: dict[tuple[str, int, str], list[dict[str, Any]]] = {}
     for r in trials:
         groups.setdefault((r["scenario"], r["N"], r["method"]), []).append(r)
@@ -258,7 +266,8 @@ def aggregate_planning(trials: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 why = r["reason"] or (
                     "collisions or obstacle contacts" if r["reached"] else "goal not reached in time"
                 )
-                reasons[why[:160]] = reasons.get(why[:160], 0) + 1
+                kind = failure_kind(why)
+                reasons[kind] = reasons.get(kind, 0) + 1
         medians = [r["plan_time_median"] for r in valid if r["plan_time_median"] is not None]
         maxima = [r["plan_time_max"] for r in valid if r["plan_time_max"] is not None]
         rows.append(
