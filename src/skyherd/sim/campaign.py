@@ -36,6 +36,15 @@ def package_version() -> str:
         return __version__
 
 
+def checkpoint_key(args: Sequence[Any], resolved: str, version: str, fields: int) -> str:
+    """The identity of one planned trial in a checkpoint file: its arguments, a hash of its resolved
+    scenario (``resolved``: every field after the trial's changes, as JSON), the package's ``version`` and
+    the version of the result's ``fields``, so that a stored trial is never reused for a scenario file
+    that changed, nor by another version of the code or of the result's fields."""
+    digest = hashlib.sha256(resolved.encode()).hexdigest()[:16]
+    return json.dumps({"trial": list(args), "scenario": digest, "version": version, "fields": fields})
+
+
 def load_checkpoint(path: Path) -> dict[str, dict[str, Any]]:
     """Finished trials of an earlier, interrupted run: key -> result (a torn last line is ignored)."""
     done: dict[str, dict[str, Any]] = {}

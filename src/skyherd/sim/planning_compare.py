@@ -20,8 +20,6 @@ stress``.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import re
 import time
 import warnings
@@ -33,7 +31,7 @@ import numpy as np
 
 from skyherd.aerial.planning import PlanningError, goal_reached
 from skyherd.errors import ScenarioError, ShapeRaisedWarning
-from skyherd.sim.campaign import package_version, run_trials, trial_base
+from skyherd.sim.campaign import checkpoint_key, package_version, run_trials, trial_base
 from skyherd.sim.compose import goal_state
 from skyherd.sim.scenario import PlanSection, Scenario
 from skyherd.sim.simulator import Simulation
@@ -197,10 +195,7 @@ def _trial_key(args: tuple[Any, ...]) -> str:
         resolved = method_scenario(*args).model_dump_json()
     except ScenarioError as err:
         resolved = str(err)
-    digest = hashlib.sha256(resolved.encode()).hexdigest()[:16]
-    return json.dumps(
-        {"trial": list(args), "scenario": digest, "version": package_version(), "fields": RESULT_FIELDS}
-    )
+    return checkpoint_key(args, resolved, package_version(), RESULT_FIELDS)
 
 
 def run_planning_campaign(

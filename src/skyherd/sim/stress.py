@@ -16,8 +16,6 @@ which order they ran.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -28,7 +26,7 @@ import numpy as np
 from skyherd.aerial.admissible import admissible_min
 from skyherd.errors import ScenarioError, ShapeRaisedWarning
 from skyherd.sim import jam
-from skyherd.sim.campaign import package_version, run_trials, trial_base
+from skyherd.sim.campaign import checkpoint_key, package_version, run_trials, trial_base
 from skyherd.sim.scenario import Scenario, SinusoidSection
 from skyherd.sim.simulator import Simulation
 
@@ -202,10 +200,7 @@ def _trial_key(args: tuple[Any, ...]) -> str:
     version of the code or of the result's fields."""
     scenario, n, seed, mode, duration, backend, min_shape = args
     resolved, _ = trial_scenario(scenario, n, seed, mode, duration, backend, min_shape)
-    digest = hashlib.sha256(resolved.model_dump_json().encode()).hexdigest()[:16]
-    return json.dumps(
-        {"trial": list(args), "scenario": digest, "version": _version(), "fields": RESULT_FIELDS}
-    )
+    return checkpoint_key(args, resolved.model_dump_json(), _version(), RESULT_FIELDS)
 
 
 def run_stress(
