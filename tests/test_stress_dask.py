@@ -131,7 +131,7 @@ def test_ctrl_c_cancels_the_trials_and_leaves_no_worker_process(tmp_path: Path) 
         "triads",
     ]
     proc = subprocess.Popen(
-        [*cmd, "--duration", "1", "--jobs", "2", "--json", str(out)],
+        [*cmd, "--duration", "4", "--jobs", "2", "--json", str(out)],  # 200 trials: tens of seconds
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
