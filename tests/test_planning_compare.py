@@ -160,6 +160,8 @@ def test_only_planning_scenarios_and_known_methods_are_compared(tmp_path: Path) 
     assert out.exit_code == 2 and 'kind = "plan"' in out.output
     out = runner.invoke(cli, ["compare", "planning", "--methods", "abstraction,teleport"])
     assert out.exit_code == 2 and "unknown method(s) teleport" in out.output
+    out = runner.invoke(cli, ["compare", "planning", "--scheduler", "localhost:8786"])
+    assert out.exit_code == 2 and "expected tcp://HOST:PORT, got 'localhost:8786'" in out.output
 
 
 def test_the_command_prints_the_table_and_writes_the_json(tmp_path: Path) -> None:

@@ -211,3 +211,53 @@ def with_command_line(
     changes = {"seed": seed, "robots": robots, "duration": duration, "controller.form": controller}
     changes |= {"controller.law": law, "robot.v_min": v_min, "backend": backend, "estimator": estimator}
     return scenario.override({**changes, "dt": dt}, source)
+
+
+SCHEDULER_SCHEMES = ("tcp://", "tls://", "inproc://", "ws://")
+
+
+def _scheduler_address(_ctx: click.Context, _param: click.Parameter, value: str | None) -> str | None:
+    if value is not None and not value.startswith(SCHEDULER_SCHEMES):
+        raise click.BadParameter(f"expected tcp://HOST:PORT, got {value!r}")
+    return value
+
+
+def campaign_options(command: Callable[..., Any]) -> Callable[..., Any]:
+    """The options of a campaign of seeded trials on Dask (``sim.campaign``: ``skyherd stress``, ``skyherd
+    compare planning``): --checkpoint, --jobs, --scheduler and --first-seed."""
+    for option in reversed(
+        (
+            click.option(
+                "--checkpoint",
+                type=WritablePath(),
+                default=None,
+                help="Append each finished trial to this JSON-lines file and skip the trials already in it, "
+                "so an interrupted run resumes [default: FILE.trials.jsonl beside --json].",
+            ),
+            click.option(
+                "--jobs",
+                type=click.IntRange(min=1),
+                default=1,
+                show_default=True,
+                help="Dask workers of the cluster started here (1: one in this process; more: worker "
+                "processes); the trials are seeded, so the results do not depend on it.",
+            ),
+            click.option(
+                "--scheduler",
+                default=None,
+                metavar="tcp://HOST:PORT",
+                callback=_scheduler_address,
+                help="Run the trials on the Dask cluster of this scheduler instead of one started here "
+                "(--jobs is then the cluster's business).",
+            ),
+            click.option(
+                "--first-seed",
+                type=click.IntRange(min=0),
+                default=0,
+                show_default=True,
+                help="Seeds are FIRST-SEED .. FIRST-SEED + TRIALS - 1.",
+            ),
+        )
+    ):
+        command = option(command)
+    return command

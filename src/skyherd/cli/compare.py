@@ -8,7 +8,15 @@ import click
 from rich.table import Table
 
 from skyherd.cli import cli
-from skyherd.cli.common import FiniteFloat, WritablePath, console, fmt, progress_bar, team_sizes
+from skyherd.cli.common import (
+    FiniteFloat,
+    WritablePath,
+    campaign_options,
+    console,
+    fmt,
+    progress_bar,
+    team_sizes,
+)
 from skyherd.sim.artifacts import write_json
 from skyherd.sim.compare import FORMS, compare_forms
 from skyherd.sim.planning_compare import METHODS, SCENARIOS
@@ -96,23 +104,7 @@ def forms(trials: int, json_path: Path | None) -> None:
     default=None,
     help="Each plan attempt's budget, s, for every method (overrides trajectory.time_limit).",
 )
-@click.option("--first-seed", type=click.IntRange(min=0), default=0, show_default=True)
-@click.option(
-    "--jobs",
-    type=click.IntRange(min=1),
-    default=1,
-    show_default=True,
-    help="Dask workers of the cluster started here; the trials are seeded, so the results do not "
-    "depend on it.",
-)
-@click.option("--scheduler", default=None, metavar="tcp://HOST:PORT", help="A running Dask scheduler.")
-@click.option(
-    "--checkpoint",
-    type=WritablePath(),
-    default=None,
-    help="Append each finished trial to this JSON-lines file and skip those already in it "
-    "[default: FILE.trials.jsonl beside --json].",
-)
+@campaign_options
 @click.option("--json", "json_path", type=WritablePath(), default=None, help="Write trials and rows as JSON.")
 @click.option(
     "--figure",

@@ -11,7 +11,15 @@ from rich.measure import Measurement
 from rich.table import Table
 
 from skyherd.cli import cli
-from skyherd.cli.common import FiniteFloat, WritablePath, console, fmt, progress_bar, team_sizes
+from skyherd.cli.common import (
+    FiniteFloat,
+    WritablePath,
+    campaign_options,
+    console,
+    fmt,
+    progress_bar,
+    team_sizes,
+)
 from skyherd.sim.artifacts import write_json
 from skyherd.sim.budget import check_budget
 from skyherd.sim.compose import build_agent
@@ -67,35 +75,7 @@ from skyherd.sim.stress import MODES, aggregate, mse_ratio, ratio_reason, run_st
     help="World of the runs (overrides the scenarios): ideal kinematics, or SCARAB rigid bodies in "
     "MuJoCo, which also counts the bodies' contacts.",
 )
-@click.option(
-    "--checkpoint",
-    type=WritablePath(),
-    default=None,
-    help="Append each finished trial to this JSON-lines file and skip the trials already in it, "
-    "so an interrupted run resumes [default: FILE.trials.jsonl beside --json].",
-)
-@click.option(
-    "--jobs",
-    type=click.IntRange(min=1),
-    default=1,
-    show_default=True,
-    help="Dask workers of the cluster started here (1: one in this process; more: worker processes); "
-    "the trials are seeded, so the results do not depend on it.",
-)
-@click.option(
-    "--scheduler",
-    default=None,
-    metavar="tcp://HOST:PORT",
-    help="Run the trials on the Dask cluster of this scheduler instead of one started here (--jobs is "
-    "then the cluster's business).",
-)
-@click.option(
-    "--first-seed",
-    type=click.IntRange(min=0),
-    default=0,
-    show_default=True,
-    help="Seeds are FIRST-SEED .. FIRST-SEED + TRIALS - 1.",
-)
+@campaign_options
 def stress(
     trials: int,
     robots: str,
@@ -122,8 +102,6 @@ def stress(
     bad = [m for m in mode_list if m not in MODES]
     if bad or not mode_list:
         raise click.BadParameter(f"unknown mode(s) {', '.join(bad)}; choose from {', '.join(MODES)}")
-    if scheduler is not None and not scheduler.startswith(("tcp://", "tls://", "inproc://", "ws://")):
-        raise click.BadParameter(f"expected tcp://HOST:PORT, got {scheduler!r}", param_hint="--scheduler")
     for name in names:  # every scenario valid, and every trial within the machine's budget, before any runs
         load_scenario(name)
         for n in sizes:
