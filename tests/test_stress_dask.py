@@ -130,8 +130,17 @@ def test_ctrl_c_cancels_the_trials_and_leaves_no_worker_process(tmp_path: Path) 
         "--modes",
         "triads",
     ]
+    # the command as a shell's foreground job runs it, with Python's Ctrl-C handler: a test process may have
+    # inherited SIGINT ignored, and an ignored SIGINT stays ignored across exec (Python then never raises
+    # KeyboardInterrupt)
+    interactive = [
+        sys.executable,
+        "-c",
+        "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+        "from skyherd.cli import main; sys.argv[0] = 'skyherd'; main()",
+    ]
     proc = subprocess.Popen(
-        [*cmd, "--duration", "4", "--jobs", "2", "--json", str(out)],  # 200 trials: tens of seconds
+        [*interactive, *cmd[len(SKYHERD) :], "--duration", "4", "--jobs", "2", "--json", str(out)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
@@ -150,7 +159,7 @@ def test_ctrl_c_cancels_the_trials_and_leaves_no_worker_process(tmp_path: Path) 
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert code == 130
+    assert code == 130, f"exit status {code}; SIGINT in the test process: {signal.getsignal(signal.SIGINT)}"
     _gone, alive = psutil.wait_procs(children, timeout=20)
     assert alive == []
     assert not out.exists()  # no summary of an unfinished run
