@@ -75,7 +75,8 @@ def method_scenario(
     return base.override(changes, f"{scenario} planning trial ({method})")
 
 
-def _failed(sc: Scenario, reason: str, wall: float, status: str) -> dict[str, Any]:
+def _failed(reason: str, wall: float, status: str) -> dict[str, Any]:
+    """The row of a trial that never ran (no plan, no map): nothing moved, nothing touched."""
     return {
         "success": False,
         "reached": False,
@@ -106,9 +107,9 @@ def abstract_trial(sc: Scenario, progress: Callable[[int], None] | None = None) 
     try:
         sim = Simulation(sc, record_every=max(1, sc.steps))
     except PlanningError as err:  # no plan before the run: the team never moves
-        return _failed(sc, str(err), time.perf_counter() - wall0, "no plan")
+        return _failed(str(err), time.perf_counter() - wall0, "no plan")
     except ScenarioError as err:  # this seed's map cannot be made (e.g. random discs that do not fit)
-        return _failed(sc, str(err), time.perf_counter() - wall0, "no map")
+        return _failed(str(err), time.perf_counter() - wall0, "no map")
     goal = goal_state(sc)
     assert goal is not None
     tol, rigid = sc.trajectory.tolerance, bool(sc.trajectory.rigid)
@@ -176,12 +177,12 @@ def planning_trial(
     try:
         sc = method_scenario(scenario, n, seed, method, duration, time_limit)
     except ScenarioError as err:  # e.g. this seed's random map does not fit the region
-        return head | _failed(trial_base(scenario), str(err), time.perf_counter() - wall0, "no map")
+        return head | _failed(str(err), time.perf_counter() - wall0, "no map")
     if method == "per-robot":
         from skyherd.sim.navigation import run_navigation
 
         r = run_navigation(sc).as_dict()
-        row = {key: r.get(key) for key in _failed(sc, "", 0.0, "").keys()}
+        row = {key: r.get(key) for key in _failed("", 0.0, "")}  # the same fields as every row
         row["status"] = "reached" if r["reached"] else "not reached"
         row["sim_time"] = r["steps"] * sc.dt
         return head | row
