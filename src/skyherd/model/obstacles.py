@@ -224,28 +224,35 @@ def random_discs(
     gap: float,
     keep_out: Any = None,
     tries: int = 20000,
+    restarts: int = 4,
 ) -> tuple[Array, Array]:
     """``count`` discs with radii uniform in ``radius``, centres uniform in ``region`` (xmin, ymin, xmax,
     ymax), at least ``gap`` apart (edge to edge) and ``gap`` from ``keep_out`` (a shapely geometry), by
-    rejection. Raises ScenarioError if they do not fit in ``tries`` draws."""
-    centers: list[Array] = []
-    radii: list[float] = []
+    rejection. Discs placed one by one can leave no room for the last: then the placement starts again,
+    from the same stream (up to ``restarts`` times; a map that fits at once is unchanged by them). Raises
+    ScenarioError if they do not fit in ``tries`` draws of any attempt."""
     x0, y0, x1, y1 = region
-    for _ in range(tries):
-        if len(radii) == count:
-            break
-        c = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)])
-        r = float(rng.uniform(*radius))
-        if centers:
-            d = np.hypot(*(np.asarray(centers) - c).T) - np.asarray(radii) - r
-            if d.min() < gap:
+    most = 0
+    for _attempt in range(restarts + 1):  # sequential placement can wedge itself: start again, same stream
+        centers: list[Array] = []
+        radii: list[float] = []
+        for _ in range(tries):
+            if len(radii) == count:
+                break
+            c = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)])
+            r = float(rng.uniform(*radius))
+            if centers:
+                d = np.hypot(*(np.asarray(centers) - c).T) - np.asarray(radii) - r
+                if d.min() < gap:
+                    continue
+            if keep_out is not None and shapely.distance(keep_out, shapely.Point(c)) < r + gap:
                 continue
-        if keep_out is not None and shapely.distance(keep_out, shapely.Point(c)) < r + gap:
-            continue
-        centers.append(c)
-        radii.append(r)
-    if len(radii) < count:
-        raise ScenarioError(
-            f"only {len(radii)} of {count} random discs fit in the region {list(region)} with gap {gap} m"
-        )
-    return np.asarray(centers, dtype=float).reshape(-1, 2), np.asarray(radii, dtype=float)
+            centers.append(c)
+            radii.append(r)
+        if len(radii) == count:
+            return np.asarray(centers, dtype=float).reshape(-1, 2), np.asarray(radii, dtype=float)
+        most = max(most, len(radii))
+    raise ScenarioError(
+        f"only {most} of {count} random discs fit in the region {list(region)} with gap {gap} m "
+        f"({restarts + 1} attempts of {tries} draws)"
+    )
