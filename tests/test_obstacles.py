@@ -185,3 +185,23 @@ def test_mujoco_stops_a_robot_at_a_wall_and_counts_the_contacts() -> None:
     assert world.contacts == 0
     free = MujocoWorld(poses, DiffDrive())
     assert free.obstacle_contacts is None
+
+
+def test_random_discs_start_again_when_they_wedge() -> None:
+    """Placed one by one, discs can leave no room for the last; the placement then starts again from the
+    same stream. A map that fits at once is the same with or without the restarts."""
+    args = ((0.3, 0.6), (0.0, 0.0, 8.0, 10.0), 3.0)
+    wedged = 0
+    for seed in range(40):
+        try:
+            once = random_discs(np.random.default_rng(seed), 6, *args, tries=3000, restarts=0)
+        except ScenarioError:
+            c, r = random_discs(np.random.default_rng(seed), 6, *args, tries=3000, restarts=8)
+            d = np.hypot(*(c[:, None] - c[None]).transpose(2, 0, 1)) - r[:, None] - r[None]
+            np.fill_diagonal(d, np.inf)
+            assert len(r) == 6 and d.min() >= 3.0
+            wedged += 1
+            continue
+        again = random_discs(np.random.default_rng(seed), 6, *args, tries=3000, restarts=8)
+        assert np.array_equal(once[0], again[0]) and np.array_equal(once[1], again[1])
+    assert 0 < wedged < 40

@@ -334,3 +334,33 @@ def test_corridor_passage_shape_for_100_robots() -> None:
         4 * np.pi / (2 * np.sqrt(3))
     )
     assert np.allclose(entry[3:], exit_[3:])
+
+
+@pytest.mark.parametrize("name", ["corridor", "doors"])
+def test_remembered_clearance_agrees_with_testing_every_robot(name: str) -> None:
+    """The planner skips the test of each robot against the polygons when its 0.5 m grid says they are all
+    farther than the robots reach: on random states of the map, that gives the answer of testing every
+    predicted robot."""
+    sc = load_scenario(name)
+    q = _reference_points(sc)
+    planner = AbstractPlanner(build_obstacles(sc), plan_config(sc))
+    team = TeamModel(q)
+    rng = np.random.default_rng(7)
+    x0, y0, x1, y1 = planner.config.region
+    skipped = 0
+    for _ in range(3000):
+        a = np.array(
+            [
+                rng.uniform(x0, x1),
+                rng.uniform(y0, y1),
+                rng.uniform(-np.pi, np.pi),
+                *np.exp(rng.uniform(-1.0, 3.0, 2)),
+            ]
+        )
+        m = team.symmetric_map(to_covariance(a)[1])
+        pts = team.predict(a[:2], m)
+        reach = team.k_max * np.sqrt(max(a[3], a[4]))
+        assert np.hypot(*(pts - a[:2]).T).max() <= reach + 1e-9  # Mahalanobis invariance bounds the team
+        skipped += planner._clearance(a[:2]) > reach
+        assert planner.robots_clear(pts, a[:2], reach) == planner.robots_clear(pts)
+    assert 300 < skipped < 2700  # both ways of answering were exercised
