@@ -16,8 +16,17 @@ from scipy.spatial.distance import pdist
 from skyherd.abstraction.ellipse import to_covariance
 from skyherd.abstraction.field import sigma_dot, velocity_field
 from skyherd.abstraction.phi import abstract_state
+from skyherd.aerial.admissible import admissible_min
 from skyherd.aerial.controller import covariance_to_a_dot
-from skyherd.aerial.planning import AbstractPlanner, Plan, TeamModel, check_plan, deformations, goal_reached
+from skyherd.aerial.planning import (
+    AbstractPlanner,
+    Plan,
+    PlanConfig,
+    TeamModel,
+    check_plan,
+    deformations,
+    goal_reached,
+)
 from skyherd.errors import ScenarioError
 from skyherd.model.obstacles import ObstacleMap
 from skyherd.sim.compose import build_obstacles, build_plan, goal_state, initial_poses, plan_config
@@ -364,3 +373,43 @@ def test_remembered_clearance_agrees_with_testing_every_robot(name: str) -> None
         skipped += planner._clearance(a[:2]) > reach
         assert planner.robots_clear(pts, a[:2], reach) == planner.robots_clear(pts)
     assert 300 < skipped < 2700  # both ways of answering were exercised
+
+
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(
+    seed=st.integers(0, 10_000),
+    stretch=st.floats(1.2, 6.0),
+    squeeze=st.floats(0.15, 0.8),
+    move=st.tuples(st.floats(-5, 5), st.floats(-5, 5)),
+)
+def test_straight_leg_grows_an_axis_before_it_shrinks_the_other(
+    seed: int, stretch: float, squeeze: float, move: tuple[float, float]
+) -> None:
+    """On an empty map, the straight leg from a team to a stretched and squeezed shape at its orientation:
+    its pieces keep the axes, no pair of predicted robots is closer inside the change of shape than at its
+    ends, so on an empty map the leg exists whenever its ends are valid, and every state of it is valid."""
+    rng = np.random.default_rng(seed)
+    q = np.stack(np.meshgrid(np.arange(5.0), np.arange(5.0)), -1).reshape(-1, 2) + rng.normal(
+        0, 0.05, (25, 2)
+    )
+    team = TeamModel(q)
+    a0 = abstract_state(q)
+    a1 = a0.copy()
+    a1[:2] += move
+    a1[3], a1[4] = a0[3] * stretch, a0[4] * squeeze
+    config = PlanConfig(goal=tuple(a1), region=(-20.0, -20.0, 20.0, 20.0), s_max=1e3)
+    planner = AbstractPlanner(ObstacleMap(), config)
+    sep = [team.min_separation(team.symmetric_map(to_covariance(a)[1])) for a in (a0, a1)]
+    # the separation the planner needs: exactly the smaller of the ends' (a dip inside would fail it)
+    planner.separation_needed = min(sep) - 1e-9
+    ends_ok = bool(np.sqrt(a1[3] * a1[4]) >= admissible_min(25, 0.225))
+    leg = planner.straight(team, a0, a1)
+    if not ends_ok:
+        assert leg is None
+        return
+    assert leg is not None
+    assert np.allclose(leg[0], a0) and np.allclose(leg[-1][[0, 1, 3, 4]], a1[[0, 1, 3, 4]])
+    assert np.all(leg[:, 2] == a0[2])  # the axes are kept
+    inside = [team.min_separation(team.symmetric_map(to_covariance(a)[1])) for a in leg]
+    assert min(inside) >= planner.separation_needed
+    assert all(planner.state_valid(team, a) for a in leg)

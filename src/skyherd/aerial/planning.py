@@ -622,9 +622,9 @@ class AbstractPlanner:
         """Contract an elongated team at its orientation to a nearly round shape (ratio ``TURN_RATIO``)
         whose robots are at least twice the separation apart (the variance scaled up from the same area
         until they are): in place if that shape is valid there, else at the first valid point on the way
-        to ``toward`` (every metre, up to 40 m); the leg straight (mean linear, shape linear in log s) if
-        every state on it is valid, else by OMPL at fixed orientation. Along fixed axes the symmetric map
-        is the path's own. Returns the leg and the team as predicted at its end."""
+        to ``toward`` (every metre, up to 40 m); the leg by ``_ompl`` at fixed orientation (straight if it
+        can be). Along fixed axes the symmetric map is the path's own. Returns the leg and the team as
+        predicted at its end."""
         cfg = self.config
         s1, s2 = float(here[3]), float(here[4])
         geo = math.sqrt(s1 * s2)
@@ -652,14 +652,7 @@ class AbstractPlanner:
                 f"the team cannot contract to turn near ({here[0]:.2f}, {here[1]:.2f}): no room for a round "
                 f"shape of s = {geo * scale:.3g} m^2 within 40 m on the way"
             )
-        c0, c1 = here.copy(), target.copy()
-        c0[3:], c1[3:] = np.log(here[3:]), np.log(target[3:])
-        moved = float(np.hypot(*(target[:2] - here[:2])))
-        k = max(2, int(max(float(np.abs(c1[3:] - c0[3:]).max()) / 0.02, moved / 0.05)) + 1)
-        leg = np.linspace(c0, c1, k)
-        leg[:, 3:] = np.exp(leg[:, 3:])
-        if not all(self.state_valid(team, a) for a in leg):
-            leg = self._ompl(team, here, target, deadline, fixed_theta=True)
+        leg = self._ompl(team, here, target, deadline, fixed_theta=True)
         end = leg[-1]
         return leg, team.moved(end[:2], team.symmetric_map(to_covariance(end)[1]))
 
@@ -808,12 +801,48 @@ class AbstractPlanner:
                 return a
         return None
 
+    def straight(self, team: TeamModel, a_from: Array, a_to: Array) -> Array | None:
+        """A leg of straight pieces from ``a_from`` to ``a_to`` at a_from's orientation, a state every 0.05 m
+        of the mean and every 0.02 of log s: the straight line (the mean linear, the shape linear in log s),
+        else the move and then the change of shape, else the change of shape and then the move; the first
+        whose every state is valid, or None. Each piece keeps the axes (its affine map is the symmetric one
+        the validity check predicts), and a change of shape grows an axis before it shrinks the other:
+        while one axis grows every pair of robots moves apart, while one shrinks every pair comes closer, so
+        no pair is closer inside the change than at its ends (along the line in log s a pair can be)."""
+        c0, c1 = np.array(a_from, dtype=float), np.array(a_to, dtype=float)
+        c1[2] = c0[2]
+        c0[3:], c1[3:] = np.log(c0[3:]), np.log(c1[3:])
+
+        def at(mu: Array, shape: Array) -> Array:
+            c = c0.copy()
+            c[:2], c[3:] = mu, shape
+            return c
+
+        grown = np.maximum(c0[3:], c1[3:])
+        candidates = (
+            (c0, c1),
+            (c0, at(c1[:2], c0[3:]), at(c1[:2], grown), c1),
+            (c0, at(c0[:2], grown), at(c0[:2], c1[3:]), c1),
+        )
+        for corners in candidates:
+            pieces = [c0[None, :]]
+            for p, q in pairwise(corners):
+                d = float(np.hypot(*(q[:2] - p[:2])))
+                k = max(2, int(max(float(np.abs(q[3:] - p[3:]).max()) / 0.02, d / 0.05)) + 1)
+                pieces.append(np.linspace(p, q, k)[1:])
+            leg = np.vstack(pieces)
+            leg[:, 3:] = np.exp(leg[:, 3:])
+            if all(self.state_valid(team, a) for a in leg[::-1]):  # far end first: mostly blocked there
+                return leg
+        return None
+
     def _ompl(
         self, team: TeamModel, a_from: Array, a_to: Array, deadline: float, fixed_theta: bool = False
     ) -> Array:
         """OMPL (``config.planner``) from ``a_from`` to ``a_to`` (any of its descriptions theta + k pi/2),
         in R^2 x theta x (log s1, log s2), states checked by ``state_valid``; the path simplified and
-        interpolated, as abstract states (K, 5).
+        interpolated, as abstract states (K, 5). At a fixed orientation the ``straight`` leg, if it is
+        valid, without a search.
 
         ``fixed_theta``: theta held at a_from's (R^2 x (log s1, log s2)): along a path of fixed axes the
         team's affine map is the symmetric one the validity check predicts (exact from a round team)."""
@@ -821,6 +850,10 @@ class AbstractPlanner:
         from ompl import geometric as og
 
         cfg = self.config
+        if fixed_theta and not cfg.rigid:
+            line = self.straight(team, a_from, a_to)
+            if line is not None:  # the shortest leg there is, and no search
+                return line
         s_min = admissible_min(team.n, cfg.packing_radius)
         dim = 3 if cfg.rigid else 4 if fixed_theta else 5
         x0, y0, x1, y1 = cfg.region
