@@ -413,3 +413,16 @@ def test_straight_leg_grows_an_axis_before_it_shrinks_the_other(
     inside = [team.min_separation(team.symmetric_map(to_covariance(a)[1])) for a in leg]
     assert min(inside) >= planner.separation_needed
     assert all(planner.state_valid(team, a) for a in leg)
+
+
+def test_a_seed_gives_one_plan() -> None:
+    """The forest's plan (OMPL's search and its shortening) made twice from the same seed is the same plan
+    to the last bit: the shortening is a fixed amount of work, not of time."""
+    sc = load_scenario("forest").with_overrides(seed=3)
+    first, again = build_plan(sc), build_plan(sc)
+    assert np.array_equal(first.plan.states, again.plan.states)
+    assert np.array_equal(first.plan.times, again.plan.times)
+    other = build_plan(load_scenario("forest").with_overrides(seed=4))
+    assert other.plan.states.shape != first.plan.states.shape or not np.array_equal(
+        other.plan.states, first.plan.states
+    )

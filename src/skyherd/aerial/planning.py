@@ -50,8 +50,9 @@ PAIRS_BELOW = 300
 """Teams of up to this many robots check separation on every pair (N (N - 1) / 2 of them, 44850 at 300);
 larger ones with a k-d tree."""
 
-SIMPLIFY_TIME = 0.1
-"""Seconds OMPL may spend shortening each leg's path (it takes up to that; a few legs make a plan)."""
+SIMPLIFY_ROUNDS = 3
+"""Rounds of OMPL's path shortening of a leg (vertex reduction, partial shortcuts, close vertices
+collapsed; each a number of tries set by the path's length), stopped early when a round changes nothing."""
 
 CLEARANCE_CELL = 0.5
 """Cell of the grid (m) on which the planner remembers how far the polygons are (a state whose robots are
@@ -930,8 +931,15 @@ class AbstractPlanner:
                 f"time {cfg.time_limit:g} s ({status}): the goal may be unreachable, or no admissible shape "
                 f"passes with margin {cfg.margin:g} m"
             )
-        ss.simplifySolution(min(SIMPLIFY_TIME, max(0.02, deadline - time.perf_counter())))
         path = ss.getSolutionPath()
+        # shortened by a fixed amount of work, not of time, so that a seed gives one plan on any machine
+        shorten = ss.getPathSimplifier()
+        for _ in range(SIMPLIFY_ROUNDS):
+            changed = shorten.reduceVertices(path)
+            changed = shorten.partialShortcutPath(path) or changed
+            changed = shorten.collapseCloseVertices(path) or changed
+            if not changed:
+                break
         path.interpolate(max(2, int(path.length() / 0.1)))
         out = np.array([to_a(s) for s in path.getStates()])
         del ss, goals
