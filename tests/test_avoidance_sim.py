@@ -273,3 +273,21 @@ def test_the_separation_monitor_equals_the_nearest_neighbour_distances(seed: int
         sep, hit = mon.measure(q)
         assert sep == pytest.approx(float(nn.min()), rel=1e-12)
         assert hit == int(np.count_nonzero(nn < 0.4))
+
+
+@pytest.mark.parametrize("spacing", [1.0, 2.0])
+def test_the_separation_monitor_is_exact_for_a_sparse_team(spacing: float) -> None:
+    """Robots farther apart than the monitor's radius: its wider list (twice the radius) answers at 1 m,
+    the k-d tree at 2 m; both give the nearest-neighbour distance."""
+    from skyherd.sim.metrics import SeparationMonitor, nearest_neighbour_distances
+
+    rng = np.random.default_rng(5)
+    q = np.stack(np.meshgrid(np.arange(8.0), np.arange(8.0)), -1).reshape(-1, 2) * spacing
+    mon = SeparationMonitor(0.4, radius=0.8, skin=0.1)
+    for _ in range(30):  # a drift of 0.2 m in all (the lists rebuilt), no pair nearer than 0.8 m
+        q = q + rng.normal(0, 0.005, q.shape) + 0.007
+        nn = nearest_neighbour_distances(q)
+        sep, hit = mon.measure(q)
+        assert sep == float(nn.min()) and hit == 0
+    assert mon.sensor.pairs(q).shape[0] == 0
+    assert (mon.wide.pairs(q).shape[0] > 0) == (spacing == 1.0)

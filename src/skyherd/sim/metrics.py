@@ -72,10 +72,15 @@ class SeparationMonitor:
 
         self.collision = float(collision)
         self.sensor = NeighbourSensor(2.0 * self.collision if radius is None else radius, skin)
+        self.wide = NeighbourSensor(2.0 * self.sensor.radius, skin)
+        """Pairs within twice the radius, asked only at a step with no pair within the radius (a team whose
+        robots are all that far apart), so that such a step needs no k-d tree either."""
 
     def measure(self, q: NDArray[np.float64]) -> tuple[float, int]:
         """(smallest separation, robots closer than ``collision`` to another) at positions q (N, 2)."""
         pairs = self.sensor.pairs(q)
+        if pairs.shape[0] == 0:
+            pairs = self.wide.pairs(q)  # every pair nearer than its radius: the nearest among them
         if pairs.shape[0] == 0:
             nn = nearest_neighbour_distances(q)
             return float(nn.min()), int(np.count_nonzero(nn < self.collision))
