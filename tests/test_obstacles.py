@@ -205,3 +205,19 @@ def test_random_discs_start_again_when_they_wedge() -> None:
         again = random_discs(np.random.default_rng(seed), 6, *args, tries=3000, restarts=8)
         assert np.array_equal(once[0], again[0]) and np.array_equal(once[1], again[1])
     assert 0 < wedged < 40
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_nearest_gives_what_clearance_gives(seed: int) -> None:
+    """``nearest`` (the polygons measured only for the points that can be nearest or touch) equals the
+    smallest clearance and the count below epsilon of ``clearance``, bit for bit, on random maps of walls,
+    boxes and discs, for teams inside obstacles, near them, far from them and off the map's grid."""
+    rng = np.random.default_rng(seed)
+    polys = tuple(wall_pieces((rng.uniform(-5, 5), -10), (rng.uniform(-5, 5), 10), 0.3, [(10.0, 1.5)]))
+    polys += (shapely.box(*rng.uniform(-8, -6, 2), *rng.uniform(6, 8, 2)).exterior.buffer(0.25),)
+    centers, radii = rng.uniform(-6, 6, (5, 2)), rng.uniform(0.2, 0.8, 5)
+    m = ObstacleMap(polys, centers, radii)
+    for _ in range(40):
+        q = rng.uniform(-1.5, 1.5, (rng.integers(1, 60), 2)) + rng.uniform(-12, 12, 2)
+        c = m.clearance(q)
+        assert m.nearest(q, 0.2) == (float(c.min()), int(np.count_nonzero(c < 0.2)))

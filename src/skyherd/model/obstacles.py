@@ -13,6 +13,7 @@ and ``shapely.contains_xy`` on arrays of points, no per-point Python loop.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from itertools import pairwise
@@ -25,6 +26,12 @@ from numpy.typing import ArrayLike, NDArray
 from skyherd.errors import ScenarioError
 
 Array = NDArray[np.float64]
+
+CLEARANCE_CELL = 0.5
+"""Cell of the grid (m) on which ``ObstacleMap.nearest`` remembers the polygons' distance."""
+
+GRID_CELLS_MAX = 4_000_000
+"""Largest such grid (cells); a larger map measures every point."""
 
 DISC_SEGMENTS = 32
 """Vertices per quarter circle when a disc is drawn as a polygon (figures, physics, the planner)."""
@@ -105,6 +112,7 @@ class ObstacleMap:
     wall's normal): what a planner may try to pass."""
     _union: Any = field(default=None, init=False, repr=False, compare=False)
     _near: dict[float, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
+    _grid: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         c = np.asarray(self.centers, dtype=float).reshape(-1, 2)
@@ -136,13 +144,7 @@ class ObstacleMap:
         """Signed distance (m) from each of the (N, 2) points to the nearest obstacle, negative inside one;
         +inf on an empty map."""
         p = np.asarray(points, dtype=float).reshape(-1, 2)
-        out = np.full(p.shape[0], np.inf)
-        if self.radii.size:
-            # |p - c| - r for every (point, disc); (N, D) in blocks to bound the memory
-            for s in range(0, p.shape[0], 4096):
-                blk = p[s : s + 4096]
-                d = np.sqrt(((blk[:, None, :] - self.centers[None, :, :]) ** 2).sum(axis=2)) - self.radii
-                out[s : s + 4096] = d.min(axis=1)
+        out = self._disc_clearance(p)
         if self._union is not None:
             x, y = p[:, 0], p[:, 1]
             pts = shapely.points(x, y)
@@ -151,6 +153,68 @@ class ObstacleMap:
             if inside.any():
                 d[inside] = -shapely.distance(self._union.boundary, pts[inside])
             out = np.minimum(out, d)
+        return out
+
+    def _disc_clearance(self, p: Array) -> Array:
+        """|p - c| - r to the nearest disc of each point (+inf without discs); (N, D) in blocks to bound the
+        memory."""
+        out = np.full(p.shape[0], np.inf)
+        for s in range(0, p.shape[0], 4096) if self.radii.size else ():
+            blk = p[s : s + 4096]
+            d = np.sqrt(((blk[:, None, :] - self.centers[None, :, :]) ** 2).sum(axis=2)) - self.radii
+            out[s : s + 4096] = d.min(axis=1)
+        return out
+
+    def nearest(self, points: ArrayLike, epsilon: float) -> tuple[float, int]:
+        """(the smallest ``clearance`` of the points, how many have a clearance below ``epsilon``), the same
+        numbers as from ``clearance(points)``; the polygons' distance is measured only for the points that
+        can be the nearest or touch. The others are bounded by the distance from the centre of their cell
+        of a ``CLEARANCE_CELL`` grid over the map (measured once per cell) less or plus half the cell's
+        diagonal."""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        if p.shape[0] == 0:
+            return math.inf, 0
+        cell = self._cell_distances(p)
+        if cell is None:
+            c = self.clearance(p)
+            return float(c.min()), int(np.count_nonzero(c < epsilon))
+        discs = self._disc_clearance(p)
+        half = CLEARANCE_CELL / math.sqrt(2.0)
+        best = float(np.fmin(discs, cell + half).min())  # off the grid (NaN): the discs only
+        # a point whose polygons' distance is at least max(epsilon, best) neither touches nor is the nearest
+        cand = ~(cell - half >= max(epsilon, best))
+        exact = self.clearance(p[cand])
+        rest = discs[~cand]
+        low = min(
+            float(exact.min()) if exact.size else math.inf, float(rest.min()) if rest.size else math.inf
+        )
+        return low, int(np.count_nonzero(exact < epsilon) + np.count_nonzero(rest < epsilon))
+
+    def _cell_distances(self, p: Array) -> Array | None:
+        """The polygons' distance from the centre of each point's grid cell (NaN off the grid, which covers
+        the map's bounds and a cell more); None without polygons or for a map too large for a grid."""
+        if self._union is None:
+            return None
+        grid = self._grid.get("d")
+        if grid is None:
+            x0, y0, x1, y1 = (float(v) for v in shapely.bounds(self._union))
+            i0, j0 = math.floor(x0 / CLEARANCE_CELL) - 1, math.floor(y0 / CLEARANCE_CELL) - 1
+            ni, nj = math.ceil(x1 / CLEARANCE_CELL) + 2 - i0, math.ceil(y1 / CLEARANCE_CELL) + 2 - j0
+            if ni * nj > GRID_CELLS_MAX:
+                return None
+            grid = np.full((ni, nj), np.nan)
+            self._grid.update(d=grid, origin=np.array([i0, j0]))
+        ij = np.round(p / CLEARANCE_CELL).astype(np.int64) - self._grid["origin"]
+        on = (ij[:, 0] >= 0) & (ij[:, 0] < grid.shape[0]) & (ij[:, 1] >= 0) & (ij[:, 1] < grid.shape[1])
+        out = np.full(p.shape[0], np.nan)
+        i, j = ij[on, 0], ij[on, 1]
+        d = grid[i, j]
+        new = np.isnan(d)
+        if new.any():
+            centres = (np.stack([i[new], j[new]], axis=1) + self._grid["origin"]) * CLEARANCE_CELL
+            d[new] = shapely.distance(self._union, shapely.points(centres))
+            grid[i[new], j[new]] = d[new]
+        out[on] = d
         return out
 
     def clearance_within(self, points: ArrayLike, within: float) -> Array:

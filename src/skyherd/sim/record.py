@@ -142,9 +142,9 @@ class Recorder:
         self._hit.append(hit)
         if self.obstacles is not None:
             q = step.q[np.all(np.isfinite(step.q), axis=1)]
-            clear = self.obstacles.clearance(q) - self.epsilon
-            self._clear.append(float(clear.min()) if clear.size else np.inf)
-            self._touch.append(int(np.count_nonzero(clear < 0)))
+            nearest, touching = self.obstacles.nearest(q, self.epsilon)
+            self._clear.append(nearest - self.epsilon)
+            self._touch.append(touching)
         moved = int(np.count_nonzero(np.any(step.u_hat != 0, axis=1)))
         self.acted += moved
         self.triads = None if self.triads is None or step.triads is None else self.triads + step.triads
