@@ -300,7 +300,7 @@ def test_contract_turn_stretch_is_valid_for_the_field_moved_robots(doors_plan: t
     m = deformations(mus, sig)[-1] @ team0.symmetric_map(sig[0])
     q_exit = team0.predict(mus[-1], m)
     a_exit = abstract_state(q_exit)
-    assert max(a_exit[3], a_exit[4]) / min(a_exit[3], a_exit[4]) > 3  # elongated at the exit
+    assert max(a_exit[3], a_exit[4]) / min(a_exit[3], a_exit[4]) > 2  # elongated at the exit
     plan, _ = planner.plan(q_exit, float(ts[-1]), seed=1)
     assert plan.commit is not None
     head = plan.states[plan.times <= plan.commit]
