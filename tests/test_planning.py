@@ -370,7 +370,8 @@ def test_remembered_clearance_agrees_with_testing_every_robot(name: str) -> None
         pts = team.predict(a[:2], m)
         reach = team.k_max * np.sqrt(max(a[3], a[4]))
         assert np.hypot(*(pts - a[:2]).T).max() <= reach + 1e-9  # Mahalanobis invariance bounds the team
-        skipped += planner._clearance(a[:2]) > reach
+        grow = planner.config.epsilon + planner.config.margin
+        skipped += planner.obstacles.polygon_distance_floor(a[:2]) - grow > reach
         assert planner.robots_clear(pts, a[:2], reach) == planner.robots_clear(pts)
     assert 300 < skipped < 2700  # both ways of answering were exercised
 

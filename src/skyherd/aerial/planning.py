@@ -54,10 +54,6 @@ SIMPLIFY_ROUNDS = 3
 """Rounds of OMPL's path shortening of a leg (vertex reduction, partial shortcuts, close vertices
 collapsed; each a number of tries set by the path's length), stopped early when a round changes nothing."""
 
-CLEARANCE_CELL = 0.5
-"""Cell of the grid (m) on which the planner remembers how far the polygons are (a state whose robots are
-all nearer its mean than that needs no test of each robot against them)."""
-
 PASSAGE_SLACK = 1.05
 """A passage shape keeps every pair this many times the needed separation apart."""
 
@@ -374,7 +370,6 @@ class AbstractPlanner:
 
             self._polys = shapely.union_all(list(obstacles.polygons)).buffer(grow, quad_segs=8)
             shapely.prepare(self._polys)
-        self._clearances: dict[tuple[int, int], float] = {}
         self._centers = obstacles.centers
         self._reach2 = (obstacles.radii + grow) ** 2
         self.checks = 0
@@ -403,25 +398,12 @@ class AbstractPlanner:
         if self._polys is not None:
             import shapely
 
-            if center is not None and self._clearance(center) > reach:
-                return True  # every point is nearer the centre than the polygons are
+            grow = self.config.epsilon + self.config.margin
+            if center is not None and self.obstacles.polygon_distance_floor(center) - grow > reach:
+                return True  # every point is nearer the centre than the grown polygons are
             if shapely.contains_xy(self._polys, pts[:, 0], pts[:, 1]).any():
                 return False
         return True
-
-    def _clearance(self, center: Array) -> float:
-        """A lower bound on the distance from ``center`` to the grown polygons: the distance from the nearest
-        point of a ``CLEARANCE_CELL`` grid (measured once per cell, as the search visits it) less half the
-        cell's diagonal."""
-        import shapely
-
-        key = (round(float(center[0]) / CLEARANCE_CELL), round(float(center[1]) / CLEARANCE_CELL))
-        known = self._clearances.get(key)
-        if known is None:
-            cell = shapely.Point(key[0] * CLEARANCE_CELL, key[1] * CLEARANCE_CELL)
-            known = float(shapely.distance(self._polys, cell)) - CLEARANCE_CELL / math.sqrt(2)
-            self._clearances[key] = known
-        return known
 
     def state_valid(self, team: TeamModel, a: Array) -> bool:
         """The packing bound, and the predicted robots clear of obstacles and of each other."""

@@ -193,17 +193,9 @@ class ObstacleMap:
     def _cell_distances(self, p: Array) -> Array | None:
         """The polygons' distance from the centre of each point's grid cell (NaN off the grid, which covers
         the map's bounds and a cell more); None without polygons or for a map too large for a grid."""
-        if self._union is None:
-            return None
-        grid = self._grid.get("d")
+        grid = self._cell_grid()
         if grid is None:
-            x0, y0, x1, y1 = (float(v) for v in shapely.bounds(self._union))
-            i0, j0 = math.floor(x0 / CLEARANCE_CELL) - 1, math.floor(y0 / CLEARANCE_CELL) - 1
-            ni, nj = math.ceil(x1 / CLEARANCE_CELL) + 2 - i0, math.ceil(y1 / CLEARANCE_CELL) + 2 - j0
-            if ni * nj > GRID_CELLS_MAX:
-                return None
-            grid = np.full((ni, nj), np.nan)
-            self._grid.update(d=grid, origin=np.array([i0, j0]))
+            return None
         ij = np.round(p / CLEARANCE_CELL).astype(np.int64) - self._grid["origin"]
         on = (ij[:, 0] >= 0) & (ij[:, 0] < grid.shape[0]) & (ij[:, 1] >= 0) & (ij[:, 1] < grid.shape[1])
         out = np.full(p.shape[0], np.nan)
@@ -216,6 +208,46 @@ class ObstacleMap:
             grid[i[new], j[new]] = d[new]
         out[on] = d
         return out
+
+    def _cell_grid(self) -> Array | None:
+        """The grid of the polygons' distances from cell centres (NaN: not measured yet), made on first use;
+        None without polygons or for a map too large for a grid."""
+        if self._union is None:
+            return None
+        grid: Array | None = self._grid.get("d")
+        if grid is None:
+            x0, y0, x1, y1 = (float(v) for v in shapely.bounds(self._union))
+            i0, j0 = math.floor(x0 / CLEARANCE_CELL) - 1, math.floor(y0 / CLEARANCE_CELL) - 1
+            ni, nj = math.ceil(x1 / CLEARANCE_CELL) + 2 - i0, math.ceil(y1 / CLEARANCE_CELL) + 2 - j0
+            if ni * nj > GRID_CELLS_MAX:
+                return None
+            grid = np.full((ni, nj), np.nan)
+            self._grid.update(d=grid, origin=np.array([i0, j0]))
+        return grid
+
+    def polygon_distance_floor(self, point: ArrayLike) -> float:
+        """A lower bound on the distance from one point to the polygons, from the same grid as ``nearest``:
+        its cell centre's distance less half the cell's diagonal (+inf without polygons, -inf off the
+        grid)."""
+        if self._union is None:
+            return math.inf
+        grid = self._cell_grid()
+        if grid is None:
+            return -math.inf
+        x, y = (float(v) for v in np.asarray(point, dtype=float).reshape(2))
+        i0, j0 = (int(v) for v in self._grid["origin"])
+        i, j = round(x / CLEARANCE_CELL) - i0, round(y / CLEARANCE_CELL) - j0
+        if not (0 <= i < grid.shape[0] and 0 <= j < grid.shape[1]):
+            return -math.inf
+        d = float(grid[i, j])
+        if math.isnan(d):
+            d = float(
+                shapely.distance(
+                    self._union, shapely.Point((i + i0) * CLEARANCE_CELL, (j + j0) * CLEARANCE_CELL)
+                )
+            )
+            grid[i, j] = d
+        return d - CLEARANCE_CELL / math.sqrt(2.0)
 
     def clearance_within(self, points: ArrayLike, within: float) -> Array:
         """``clearance`` of the points nearer than ``within`` (m) to an obstacle, exact; ``within`` for the
