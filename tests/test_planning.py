@@ -427,3 +427,81 @@ def test_a_seed_gives_one_plan() -> None:
     assert other.plan.states.shape != first.plan.states.shape or not np.array_equal(
         other.plan.states, first.plan.states
     )
+
+
+@pytest.mark.parametrize("name", ["forest", "corridor", "doors"])
+def test_validity_answers_agree_with_testing_every_robot_and_pair(name: str) -> None:
+    """``state_valid`` (the compiled kernels, the pruning by the robots' reach, the robots predicted only
+    when an obstacle is near) against a brute force on random states of the map at 100 robots: every
+    predicted robot against every disc and the grown polygons, every pair's distance (scipy's pdist)."""
+    sc = load_scenario(name).with_overrides(robots=100)
+    q = _reference_points(sc)
+    planner = AbstractPlanner(build_obstacles(sc), plan_config(sc))
+    team = TeamModel(q)
+    cfg = planner.config
+    grow = cfg.epsilon + cfg.margin
+    centres, radii = planner.obstacles.centers, planner.obstacles.radii
+    rng = np.random.default_rng(11)
+    x0, y0, x1, y1 = cfg.region
+    lam = float(np.linalg.eigvalsh(team.sigma0)[-1])
+    counts = {"packing": 0, "pairs": 0, "discs": 0, "polygons": 0, "valid": 0}
+    for _ in range(1500):
+        a = np.array(
+            [
+                rng.uniform(x0, x1),
+                rng.uniform(y0, y1),
+                rng.uniform(-np.pi, np.pi),
+                *(lam * np.exp(rng.uniform(-2.5, 1.5, 2))),
+            ]
+        )
+        if np.sqrt(a[3] * a[4]) < admissible_min(100, cfg.packing_radius):
+            reason = "packing"
+        else:
+            pts = team.predict(a[:2], team.symmetric_map(to_covariance(a)[1]))
+            if pdist(pts).min() < planner.separation_needed:
+                reason = "pairs"
+            elif (
+                radii.size
+                and (np.hypot(*(pts[:, None, :] - centres[None]).transpose(2, 0, 1)) < radii + grow).any()
+            ):
+                reason = "discs"
+            elif planner.obstacles.polygons and shapely.contains_xy(planner._polys, *pts.T).any():
+                reason = "polygons"
+            else:
+                reason = "valid"
+        counts[reason] += 1
+        assert planner.state_valid(team, a) == (reason == "valid"), (a, reason)
+        assert planner.state_valid(team, list(a)) == (reason == "valid")
+    exercised = {"forest": ("discs", "polygons"), "corridor": ("polygons",), "doors": ("polygons",)}[name]
+    assert all(counts[k] >= 20 for k in ("packing", "pairs", "valid", *exercised)), counts
+
+
+def test_compiled_pair_distance_and_disc_test_agree_with_numpy() -> None:
+    """``plan_kernel``'s two loops against numpy on random maps: the smallest pair distance after M to the
+    last bits (numpy's product may fuse multiply-adds), the disc answer exactly, with and without the
+    pruning by reach."""
+    from skyherd.aerial.plan_kernel import pairs_min_distance, touches_discs
+
+    rng = np.random.default_rng(5)
+    hits = 0
+    for _ in range(300):
+        d = rng.normal(0, 2, (40, 2))
+        diffs = np.ascontiguousarray((d[:, None] - d[None]).reshape(-1, 2).T[:, ::7])
+        m = rng.normal(size=(2, 2))
+        k = int(rng.integers(0, diffs.shape[1] + 1))
+        v = m @ diffs[:, :k]
+        ref = float(np.sqrt(np.min(v[0] ** 2 + v[1] ** 2))) if k else np.inf
+        got = pairs_min_distance(m[0, 0], m[0, 1], m[1, 0], m[1, 1], diffs, k)
+        assert got == pytest.approx(ref, rel=1e-13, abs=1e-300)
+        ms = 0.5 * (m + m.T)
+        o = rng.uniform(-5, 5, 2)
+        centres = rng.uniform(-8, 8, (6, 2))
+        radii = rng.uniform(0.2, 1.5, 6)
+        pts = o + d @ ms.T
+        inside = bool((np.hypot(*(pts[:, None] - centres[None]).transpose(2, 0, 1)) < radii).any())
+        reach = float(np.hypot(*(pts - o).T).max()) + 1e-9
+        args = (ms[0, 0], ms[0, 1], ms[1, 1])
+        assert touches_discs(d, *o, *args, *o, reach, centres, radii, radii**2) == inside
+        assert touches_discs(d, *o, *args, 0.0, 0.0, np.inf, centres, radii, radii**2) == inside
+        hits += inside
+    assert 30 < hits < 270  # both answers

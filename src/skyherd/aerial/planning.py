@@ -40,6 +40,7 @@ from skyherd.abstraction.ellipse import from_covariance, nearest_representative,
 from skyherd.abstraction.phi import abstract_state, team_statistics
 from skyherd.aerial.admissible import admissible_min
 from skyherd.aerial.controller import fastest_robot_speed
+from skyherd.aerial.plan_kernel import pairs_min_distance, touches_discs, warm_up
 from skyherd.errors import ScenarioError
 from skyherd.model.observation import Observation
 from skyherd.model.obstacles import ObstacleMap
@@ -137,10 +138,14 @@ class TeamModel:
     def symmetric_map(self, sigma: Array) -> Array:
         """The symmetric positive definite M with M Sigma0 M = Sigma: the affine map of a path that keeps the
         ellipse's axes (its A commute along it)."""
+        m00, m01, m11 = self.symmetric_map_of(float(sigma[0, 0]), float(sigma[0, 1]), float(sigma[1, 1]))
+        return np.array([[m00, m01], [m01, m11]])
+
+    def symmetric_map_of(self, s00: float, s01: float, s11: float) -> tuple[float, float, float]:
+        """``symmetric_map`` of Sigma = [[s00, s01], [s01, s11]], as floats (m00, m01, m11)."""
         # Sigma0^(1/2) Sigma Sigma0^(1/2), its square root (X + sqrt(det X) I) / sqrt(tr X + 2 sqrt(det X)),
         # and Sigma0^(-1/2) (that) Sigma0^(-1/2), in floats (2 x 2: numpy's call costs more than the sums)
         h00, h01, h11 = self._h
-        s00, s01, s11 = float(sigma[0, 0]), float(sigma[0, 1]), float(sigma[1, 1])
         t00, t01 = s00 * h00 + s01 * h01, s00 * h01 + s01 * h11
         t10, t11 = s01 * h00 + s11 * h01, s01 * h01 + s11 * h11
         x00 = h00 * t00 + h01 * t10
@@ -152,8 +157,7 @@ class TeamModel:
         i00, i01, i11 = self._ih
         u00, u01 = r00 * i00 + r01 * i01, r00 * i01 + r01 * i11
         u10, u11 = r01 * i00 + r11 * i01, r01 * i01 + r11 * i11
-        m01 = i00 * u01 + i01 * u11
-        return np.array([[i00 * u00 + i01 * u10, m01], [m01, i01 * u01 + i11 * u11]])
+        return i00 * u00 + i01 * u10, i00 * u01 + i01 * u11, i01 * u01 + i11 * u11
 
     def predict(self, mu: Array, m: Array) -> Array:
         """(N, 2) reference points mu + M d_i."""
@@ -174,6 +178,15 @@ class TeamModel:
         pts = self.d @ m.T
         dist, _ = cKDTree(pts).query(pts, k=2)
         return float(dist[:, 1].min())
+
+    def min_separation_of(self, m00: float, m01: float, m11: float, within: float = math.inf) -> float:
+        """``min_separation`` of the symmetric M = [[m00, m01], [m01, m11]], given as floats, for a validity
+        answer: compiled (``plan_kernel``), its sums are numpy's but not fused into multiply-adds as
+        numpy's matrix product may fuse them, so it may differ from ``min_separation`` in the last bit."""
+        if self.diffs is None:
+            return self.min_separation(np.array([[m00, m01], [m01, m11]]), within)
+        k = self.diffs.shape[1] if math.isinf(within) else int(np.searchsorted(self._norms, within))
+        return float(pairs_min_distance(m00, m01, m01, m11, self.diffs, k))
 
     def min_separations(self, ms: Array, chunk: int = 64) -> Array:
         """``min_separation`` of every map of a stack (T, 2, 2), vectorised over the pairs (in chunks of
@@ -363,6 +376,7 @@ class AbstractPlanner:
     def __init__(self, obstacles: ObstacleMap, config: PlanConfig) -> None:
         self.obstacles = obstacles
         self.config = config
+        warm_up()  # compiled (or loaded) now, not inside the first plan's time
         grow = config.epsilon + config.margin
         self._polys = None
         if obstacles.polygons:
@@ -370,8 +384,10 @@ class AbstractPlanner:
 
             self._polys = shapely.union_all(list(obstacles.polygons)).buffer(grow, quad_segs=8)
             shapely.prepare(self._polys)
+        self._grow = grow
         self._centers = obstacles.centers
-        self._reach2 = (obstacles.radii + grow) ** 2
+        self._reach = obstacles.radii + grow
+        self._reach2 = self._reach**2
         self.checks = 0
         self.passage_axis = 0.0
         """The orientation u (rad) of the last passage shape found (a search again looks near it)."""
@@ -384,60 +400,78 @@ class AbstractPlanner:
     def robots_clear(self, pts: Array, center: Array | None = None, reach: float = math.inf) -> bool:
         """Every disc of radius epsilon + margin at ``pts`` clear of every obstacle. With ``center`` and
         ``reach`` (every point within ``reach`` of ``center``), only the discs near enough are measured."""
-        if self._centers.shape[0]:
-            cs, r2 = self._centers, self._reach2
-            if center is not None:
-                dc = np.hypot(cs[:, 0] - center[0], cs[:, 1] - center[1])
-                near = dc < np.sqrt(r2) + reach
-                cs, r2 = cs[near], r2[near]
-            if cs.shape[0]:
-                dx = pts[:, 0, None] - cs[None, :, 0]
-                dy = pts[:, 1, None] - cs[None, :, 1]
-                if (dx * dx + dy * dy < r2).any():
-                    return False
-        if self._polys is not None:
-            import shapely
+        pts = np.ascontiguousarray(pts, dtype=float).reshape(-1, 2)
+        cx, cy = (0.0, 0.0) if center is None else (float(center[0]), float(center[1]))
+        if self._touches_discs(pts, 0.0, 0.0, (1.0, 0.0, 1.0), cx, cy, reach):
+            return False
+        return not self._polygons_near(cx, cy, reach) or self._clear_of_polygons(pts)
 
-            grow = self.config.epsilon + self.config.margin
-            if center is not None and self.obstacles.polygon_distance_floor(center) - grow > reach:
-                return True  # every point is nearer the centre than the grown polygons are
-            if shapely.contains_xy(self._polys, pts[:, 0], pts[:, 1]).any():
-                return False
-        return True
+    def _touches_discs(
+        self,
+        d: Array,
+        ox: float,
+        oy: float,
+        m: tuple[float, float, float],
+        cx: float,
+        cy: float,
+        reach: float,
+    ) -> bool:
+        """Whether a point o + M d_i is inside a grown disc (``plan_kernel.touches_discs``)."""
+        if not self._centers.shape[0]:
+            return False
+        return bool(touches_discs(d, ox, oy, *m, cx, cy, reach, self._centers, self._reach, self._reach2))
 
-    def state_valid(self, team: TeamModel, a: Array) -> bool:
-        """The packing bound, and the predicted robots clear of obstacles and of each other."""
+    def _polygons_near(self, x: float, y: float, reach: float) -> bool:
+        """Whether points within ``reach`` of (x, y) may touch the grown polygons: the grid's remembered
+        distance from (x, y) does not rule it out."""
+        if self._polys is None:
+            return False
+        return self.obstacles.polygon_distance_floor_xy(x, y) - self._grow <= reach
+
+    def _clear_of_polygons(self, pts: Array) -> bool:
+        import shapely
+
+        return not shapely.contains_xy(self._polys, pts[:, 0], pts[:, 1]).any()
+
+    def state_valid(self, team: TeamModel, a: Array | list[float]) -> bool:
+        """The packing bound, and the predicted robots clear of obstacles and of each other (a: the abstract
+        state (5,), as an array or a list of floats)."""
         self.checks += 1
         cfg = self.config
-        if not cfg.rigid and math.sqrt(a[3] * a[4]) < admissible_min(team.n, cfg.packing_radius):
+        x, y, theta, s1, s2 = a.tolist() if isinstance(a, np.ndarray) else (float(v) for v in a)
+        if not cfg.rigid and math.sqrt(s1 * s2) < admissible_min(team.n, cfg.packing_radius):
             return False
-        c, s = math.cos(a[2]), math.sin(a[2])
-        sig = np.array(
-            [
-                [a[3] * c * c + a[4] * s * s, (a[3] - a[4]) * c * s],
-                [(a[3] - a[4]) * c * s, a[3] * s * s + a[4] * c * c],
-            ]
-        )
-        m = team.symmetric_map(sig)
-        if not cfg.rigid and not self.separated(team, m):
+        c, s = math.cos(theta), math.sin(theta)
+        m = team.symmetric_map_of(s1 * c * c + s2 * s * s, (s1 - s2) * c * s, s1 * s * s + s2 * c * c)
+        if not cfg.rigid and not self.separated_of(team, *m):
             return False
-        # every robot within k_max standard deviations of the mean (Mahalanobis invariance)
-        reach = team.k_max * math.sqrt(max(a[3], a[4]))
-        return self.robots_clear(team.predict(a[:2], m), a[:2], reach)
+        # every robot within k_max standard deviations of the mean (Mahalanobis invariance): only the
+        # obstacles that near are measured, and the robots are predicted for the polygons only if needed
+        reach = team.k_max * math.sqrt(max(s1, s2))
+        if self._touches_discs(team.d, x, y, m, x, y, reach):
+            return False
+        if not self._polygons_near(x, y, reach):
+            return True
+        m00, m01, m11 = m
+        return self._clear_of_polygons(team.predict(np.array([x, y]), np.array([[m00, m01], [m01, m11]])))
 
     def separated(self, team: TeamModel, m: Array) -> bool:
         """Every pair of robots after the symmetric map M at least ``separation_needed`` apart. Bounded first
         by M's eigenvalues (every pair is at least lambda_min(M) times its observed distance apart, and
         the observed closest pair at most lambda_max(M) times it); the pairs are measured only between."""
+        return self.separated_of(team, float(m[0, 0]), float(m[0, 1]), float(m[1, 1]))
+
+    def separated_of(self, team: TeamModel, m00: float, m01: float, m11: float) -> bool:
+        """``separated`` for the symmetric M = [[m00, m01], [m01, m11]], given as floats."""
         need = self.separation_needed
-        h = 0.5 * (m[0, 0] + m[1, 1])
-        r = math.hypot(0.5 * (m[0, 0] - m[1, 1]), m[0, 1])
+        h = 0.5 * (m00 + m11)
+        r = math.hypot(0.5 * (m00 - m11), m01)
         if (h - r) * team.closest >= need:
             return True
         if (h + r) * team.closest < need:
             return False
         # a pair observed at least need / lambda_min apart stays at least need apart
-        return team.min_separation(m, within=need / (h - r)) >= need
+        return team.min_separation_of(m00, m01, m11, within=need / (h - r)) >= need
 
     def derived_s_max(self, team: TeamModel, goal: Array) -> float:
         """The largest variance an axis may have: ``config.s_max``, or four times the variance of one file of
@@ -872,6 +906,11 @@ class AbstractPlanner:
                 a[3], a[4] = math.exp(s[j]), math.exp(s[j + 1])
             return a
 
+        def values(s: Any) -> list[float]:  # to_a's numbers, as a list (OMPL asks about many states)
+            if cfg.rigid:
+                return [s[0], s[1], s[2], float(shape0[0]), float(shape0[1])]
+            return [s[0], s[1], theta0 if fixed_theta else s[2], math.exp(s[j]), math.exp(s[j + 1])]
+
         def state(a: Array) -> Any:
             s = space.allocState()
             vals = [a[0], a[1]] + ([] if fixed_theta else [a[2]])
@@ -881,7 +920,7 @@ class AbstractPlanner:
             return s
 
         ss = og.SimpleSetup(space)
-        ss.setStateValidityChecker(lambda s: self.state_valid(team, to_a(s)))
+        ss.setStateValidityChecker(lambda s: self.state_valid(team, values(s)))
         si = ss.getSpaceInformation()
         si.setStateValidityCheckingResolution(0.002)
         ss.setStartState(state(a_from))

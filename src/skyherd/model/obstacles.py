@@ -30,6 +30,9 @@ Array = NDArray[np.float64]
 CLEARANCE_CELL = 0.5
 """Cell of the grid (m) on which ``ObstacleMap.nearest`` remembers the polygons' distance."""
 
+HALF_CELL_DIAGONAL = CLEARANCE_CELL / math.sqrt(2.0)
+"""The farthest a point is from its cell's centre (m)."""
+
 GRID_CELLS_MAX = 4_000_000
 """Largest such grid (cells); a larger map measures every point."""
 
@@ -179,7 +182,7 @@ class ObstacleMap:
             c = self.clearance(p)
             return float(c.min()), int(np.count_nonzero(c < epsilon))
         discs = self._disc_clearance(p)
-        half = CLEARANCE_CELL / math.sqrt(2.0)
+        half = HALF_CELL_DIAGONAL
         best = float(np.fmin(discs, cell + half).min())  # off the grid (NaN): the discs only
         # a point whose polygons' distance is at least max(epsilon, best) neither touches nor is the nearest
         cand = ~(cell - half >= max(epsilon, best))
@@ -222,20 +225,24 @@ class ObstacleMap:
             if ni * nj > GRID_CELLS_MAX:
                 return None
             grid = np.full((ni, nj), np.nan)
-            self._grid.update(d=grid, origin=np.array([i0, j0]))
+            self._grid.update(d=grid, origin=np.array([i0, j0]), origin_xy=(i0, j0))
         return grid
 
     def polygon_distance_floor(self, point: ArrayLike) -> float:
         """A lower bound on the distance from one point to the polygons, from the same grid as ``nearest``:
         its cell centre's distance less half the cell's diagonal (+inf without polygons, -inf off the
         grid)."""
+        x, y = (float(v) for v in np.asarray(point, dtype=float).reshape(2))
+        return self.polygon_distance_floor_xy(x, y)
+
+    def polygon_distance_floor_xy(self, x: float, y: float) -> float:
+        """``polygon_distance_floor`` of the point (x, y)."""
         if self._union is None:
             return math.inf
         grid = self._cell_grid()
         if grid is None:
             return -math.inf
-        x, y = (float(v) for v in np.asarray(point, dtype=float).reshape(2))
-        i0, j0 = (int(v) for v in self._grid["origin"])
+        i0, j0 = self._grid["origin_xy"]
         i, j = round(x / CLEARANCE_CELL) - i0, round(y / CLEARANCE_CELL) - j0
         if not (0 <= i < grid.shape[0] and 0 <= j < grid.shape[1]):
             return -math.inf
@@ -247,7 +254,7 @@ class ObstacleMap:
                 )
             )
             grid[i, j] = d
-        return d - CLEARANCE_CELL / math.sqrt(2.0)
+        return d - HALF_CELL_DIAGONAL
 
     def clearance_within(self, points: ArrayLike, within: float) -> Array:
         """``clearance`` of the points nearer than ``within`` (m) to an obstacle, exact; ``within`` for the
