@@ -429,15 +429,23 @@ def test_a_seed_gives_one_plan() -> None:
     )
 
 
-@pytest.mark.parametrize("name", ["forest", "corridor", "doors"])
-def test_validity_answers_agree_with_testing_every_robot_and_pair(name: str) -> None:
-    """``state_valid`` (the compiled kernels, the pruning by the robots' reach, the robots predicted only
-    when an obstacle is near) against a brute force on random states of the map at 100 robots: every
-    predicted robot against every disc and the grown polygons, every pair's distance (scipy's pdist)."""
+@pytest.mark.parametrize(
+    ("name", "robots"), [("forest", 100), ("corridor", 100), ("doors", 100), ("forest", 400)]
+)
+def test_validity_answers_agree_with_testing_every_robot_and_pair(name: str, robots: int) -> None:
+    """``state_valid`` (the compiled test, the pruning by the robots' reach, the robots predicted only
+    when an obstacle is near) against a brute force on random states of the map: every predicted robot
+    against every disc and the grown polygons, every pair's distance (scipy's pdist). 400 robots are more
+    than the planner lists pairs for (its k-d tree)."""
     sc = load_scenario(name).with_overrides(robots=100)
     q = _reference_points(sc)
+    if robots != 100:  # a jittered grid of its own on the same map
+        side = round(np.sqrt(robots))
+        grid = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2) - (side - 1) / 2
+        q = grid + np.random.default_rng(3).normal(0.0, 0.05, grid.shape)
     planner = AbstractPlanner(build_obstacles(sc), plan_config(sc))
     team = TeamModel(q)
+    assert (team.diffs is None) == (robots > 300)
     cfg = planner.config
     grow = cfg.epsilon + cfg.margin
     centres, radii = planner.obstacles.centers, planner.obstacles.radii
@@ -454,7 +462,7 @@ def test_validity_answers_agree_with_testing_every_robot_and_pair(name: str) -> 
                 *(lam * np.exp(rng.uniform(-2.5, 1.5, 2))),
             ]
         )
-        if np.sqrt(a[3] * a[4]) < admissible_min(100, cfg.packing_radius):
+        if np.sqrt(a[3] * a[4]) < admissible_min(robots, cfg.packing_radius):
             reason = "packing"
         else:
             pts = team.predict(a[:2], team.symmetric_map(to_covariance(a)[1]))
@@ -473,7 +481,8 @@ def test_validity_answers_agree_with_testing_every_robot_and_pair(name: str) -> 
         assert planner.state_valid(team, a) == (reason == "valid"), (a, reason)
         assert planner.state_valid(team, list(a)) == (reason == "valid")
     exercised = {"forest": ("discs", "polygons"), "corridor": ("polygons",), "doors": ("polygons",)}[name]
-    assert all(counts[k] >= 20 for k in ("packing", "pairs", "valid", *exercised)), counts
+    assert all(counts[k] >= 20 for k in ("packing", "pairs", *exercised)), counts
+    assert counts["valid"] >= (20 if robots <= 300 else 5), counts  # a 20 m team is seldom clear
 
 
 def test_compiled_pair_distance_and_disc_test_agree_with_numpy() -> None:

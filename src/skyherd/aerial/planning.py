@@ -40,7 +40,8 @@ from skyherd.abstraction.ellipse import from_covariance, nearest_representative,
 from skyherd.abstraction.phi import abstract_state, team_statistics
 from skyherd.aerial.admissible import admissible_min
 from skyherd.aerial.controller import fastest_robot_speed
-from skyherd.aerial.plan_kernel import pairs_min_distance, touches_discs, warm_up
+from skyherd.aerial.plan_kernel import state_test, touches_discs, warm_up
+from skyherd.aerial.plan_kernel import symmetric_map as kernel_symmetric_map
 from skyherd.errors import ScenarioError
 from skyherd.model.observation import Observation
 from skyherd.model.obstacles import ObstacleMap
@@ -130,6 +131,10 @@ class TeamModel:
         self.closest = self.min_separation(np.eye(2))
         """The smallest distance between two observed robots, m: after a map M every pair is at least
         lambda_min(M) times it apart and the closest is at most lambda_max(M) times it apart."""
+        self.consts = np.array([*self._h, *self._ih, self.closest, self.k_max])
+        """(h00, h01, h11, i00, i01, i11, closest, k_max): Sigma0^(1/2), Sigma0^(-1/2), the closest pair and
+        the largest Mahalanobis distance, for ``plan_kernel``."""
+        self._pairs = (self._norms, np.empty((2, 0)) if self.diffs is None else self.diffs)
 
     @property
     def n(self) -> int:
@@ -143,21 +148,8 @@ class TeamModel:
 
     def symmetric_map_of(self, s00: float, s01: float, s11: float) -> tuple[float, float, float]:
         """``symmetric_map`` of Sigma = [[s00, s01], [s01, s11]], as floats (m00, m01, m11)."""
-        # Sigma0^(1/2) Sigma Sigma0^(1/2), its square root (X + sqrt(det X) I) / sqrt(tr X + 2 sqrt(det X)),
-        # and Sigma0^(-1/2) (that) Sigma0^(-1/2), in floats (2 x 2: numpy's call costs more than the sums)
-        h00, h01, h11 = self._h
-        t00, t01 = s00 * h00 + s01 * h01, s00 * h01 + s01 * h11
-        t10, t11 = s01 * h00 + s11 * h01, s01 * h01 + s11 * h11
-        x00 = h00 * t00 + h01 * t10
-        x01 = h00 * t01 + h01 * t11
-        x11 = h01 * t01 + h11 * t11
-        rd = math.sqrt(max(x00 * x11 - x01 * x01, 0.0))
-        k = 1.0 / math.sqrt(x00 + x11 + 2 * rd)
-        r00, r01, r11 = (x00 + rd) * k, x01 * k, (x11 + rd) * k
-        i00, i01, i11 = self._ih
-        u00, u01 = r00 * i00 + r01 * i01, r00 * i01 + r01 * i11
-        u10, u11 = r01 * i00 + r11 * i01, r01 * i01 + r11 * i11
-        return i00 * u00 + i01 * u10, i00 * u01 + i01 * u11, i01 * u01 + i11 * u11
+        m00, m01, m11 = kernel_symmetric_map(s00, s01, s11, self.consts)
+        return float(m00), float(m01), float(m11)
 
     def predict(self, mu: Array, m: Array) -> Array:
         """(N, 2) reference points mu + M d_i."""
@@ -178,15 +170,6 @@ class TeamModel:
         pts = self.d @ m.T
         dist, _ = cKDTree(pts).query(pts, k=2)
         return float(dist[:, 1].min())
-
-    def min_separation_of(self, m00: float, m01: float, m11: float, within: float = math.inf) -> float:
-        """``min_separation`` of the symmetric M = [[m00, m01], [m01, m11]], given as floats, for a validity
-        answer: compiled (``plan_kernel``), its sums are numpy's but not fused into multiply-adds as
-        numpy's matrix product may fuse them, so it may differ from ``min_separation`` in the last bit."""
-        if self.diffs is None:
-            return self.min_separation(np.array([[m00, m01], [m01, m11]]), within)
-        k = self.diffs.shape[1] if math.isinf(within) else int(np.searchsorted(self._norms, within))
-        return float(pairs_min_distance(m00, m01, m01, m11, self.diffs, k))
 
     def min_separations(self, ms: Array, chunk: int = 64) -> Array:
         """``min_separation`` of every map of a stack (T, 2, 2), vectorised over the pairs (in chunks of
@@ -435,43 +418,31 @@ class AbstractPlanner:
 
     def state_valid(self, team: TeamModel, a: Array | list[float]) -> bool:
         """The packing bound, and the predicted robots clear of obstacles and of each other (a: the abstract
-        state (5,), as an array or a list of floats)."""
+        state (5,), as an array or a list of floats).
+
+        In a state alone, M is the symmetric map (``TeamModel.symmetric_map``). Every pair is at least
+        lambda_min(M) times its observed distance apart and the observed closest pair at most lambda_max(M)
+        times it, so the pairs are measured only between; every robot is within k_max standard deviations
+        of the mean (Mahalanobis invariance), so only the obstacles within that reach are measured, and the
+        robots are predicted for the polygons only if they are that near (``plan_kernel.state_test``)."""
         self.checks += 1
         cfg = self.config
-        x, y, theta, s1, s2 = a.tolist() if isinstance(a, np.ndarray) else (float(v) for v in a)
-        if not cfg.rigid and math.sqrt(s1 * s2) < admissible_min(team.n, cfg.packing_radius):
+        x, y, theta, s1, s2 = a.tolist() if isinstance(a, np.ndarray) else a
+        s_min = admissible_min(team.n, cfg.packing_radius)
+        code, m00, m01, m11, reach, within = state_test(
+            x, y, theta, s1, s2, s_min, self.separation_needed, cfg.rigid, team.consts, *team._pairs,
+            team.d, self._centers, self._reach, self._reach2,
+        )  # fmt: skip
+        if code == 0:
             return False
-        c, s = math.cos(theta), math.sin(theta)
-        m = team.symmetric_map_of(s1 * c * c + s2 * s * s, (s1 - s2) * c * s, s1 * s * s + s2 * c * c)
-        if not cfg.rigid and not self.separated_of(team, *m):
-            return False
-        # every robot within k_max standard deviations of the mean (Mahalanobis invariance): only the
-        # obstacles that near are measured, and the robots are predicted for the polygons only if needed
-        reach = team.k_max * math.sqrt(max(s1, s2))
-        if self._touches_discs(team.d, x, y, m, x, y, reach):
-            return False
+        if code == 2:  # the pairs of a team too large to list them: a k-d tree
+            m = np.array([[m00, m01], [m01, m11]])
+            if team.min_separation(m, within=within) < self.separation_needed:
+                return False
         if not self._polygons_near(x, y, reach):
             return True
-        m00, m01, m11 = m
-        return self._clear_of_polygons(team.predict(np.array([x, y]), np.array([[m00, m01], [m01, m11]])))
-
-    def separated(self, team: TeamModel, m: Array) -> bool:
-        """Every pair of robots after the symmetric map M at least ``separation_needed`` apart. Bounded first
-        by M's eigenvalues (every pair is at least lambda_min(M) times its observed distance apart, and
-        the observed closest pair at most lambda_max(M) times it); the pairs are measured only between."""
-        return self.separated_of(team, float(m[0, 0]), float(m[0, 1]), float(m[1, 1]))
-
-    def separated_of(self, team: TeamModel, m00: float, m01: float, m11: float) -> bool:
-        """``separated`` for the symmetric M = [[m00, m01], [m01, m11]], given as floats."""
-        need = self.separation_needed
-        h = 0.5 * (m00 + m11)
-        r = math.hypot(0.5 * (m00 - m11), m01)
-        if (h - r) * team.closest >= need:
-            return True
-        if (h + r) * team.closest < need:
-            return False
-        # a pair observed at least need / lambda_min apart stays at least need apart
-        return team.min_separation_of(m00, m01, m11, within=need / (h - r)) >= need
+        m = np.array([[m00, m01], [m01, m11]])
+        return self._clear_of_polygons(team.predict(np.array([x, y]), m))
 
     def derived_s_max(self, team: TeamModel, goal: Array) -> float:
         """The largest variance an axis may have: ``config.s_max``, or four times the variance of one file of
