@@ -223,3 +223,33 @@ def test_the_per_robot_baseline_runs_on_the_same_map_and_start_and_reports_the_s
     assert theirs["collisions"] == 0 and theirs["obstacle_contacts"] == 0
     # the same start and goal: the team's mean travels at least the straight 9 m, both ways
     assert theirs["team_path_length"] >= 8.8 and ours["team_path_length"] >= 8.8
+
+
+def test_plan_only_times_each_plan_alone_and_reads_the_same_plan(tmp_path: Path) -> None:
+    """``--plan-only``: no runs, one row per (scenario, N, method) with the plan's wall and CPU time; the
+    abstraction plans the 2 m gap, the rigid formation does not (every attempt used, its time reported);
+    per-robot navigation is refused, as it makes no plan."""
+    from skyherd.sim.compose import build_plan
+
+    out_json = tmp_path / "plans.json"
+    gap = _gap(tmp_path, 2.0)
+    args = ["compare", "planning", "--plan-only", "--scenarios", gap, "--robots", "9", "--trials", "2"]
+    res = CliRunner().invoke(cli, [*args, "--methods", "abstraction,rigid", "--json", str(out_json)])
+    assert res.exit_code == 0, res.output
+    data = json.loads(out_json.read_text())
+    trials = {(t["method"], t["seed"]): t for t in data["trials"]}
+    assert set(trials) == {(m, s) for m in ("abstraction", "rigid") for s in (0, 1)}
+    for seed in (0, 1):
+        ours, rigid = trials["abstraction", seed], trials["rigid", seed]
+        assert ours["status"] == "planned" and ours["attempts"] >= 1 and 0 < ours["cpu"]
+        assert rigid["status"] == "no plan" and "no valid plan" in rigid["reason"]
+        assert rigid["wall"] >= 4 * 1.0  # four attempts of the scenario's 1 s budget
+    rows = {r["method"]: r for r in data["rows"]}
+    assert rows["abstraction"]["planned"] == 2 and rows["rigid"]["planned"] == 0
+    assert rows["abstraction"]["wall_max"] >= rows["abstraction"]["wall_median"] > 0
+    assert rows["rigid"]["attempts_max"] is None
+    # the plan it timed is the plan a run flies (the same seed, the same plan)
+    report = build_plan(method_scenario(gap, 9, 1, "abstraction")).report
+    assert len(report.plan_times) == trials["abstraction", 1]["attempts"]
+    res = CliRunner().invoke(cli, [*args, "--methods", "per-robot"])
+    assert res.exit_code == 2 and "makes no plan" in res.output

@@ -104,6 +104,13 @@ def forms(trials: int, json_path: Path | None) -> None:
     default=None,
     help="Each plan attempt's budget, s, for every method (overrides trajectory.time_limit).",
 )
+@click.option(
+    "--plan-only",
+    is_flag=True,
+    help="Only time each trial's plan before the run (the planner and its independent check, every "
+    "attempt), one plan at a time in this process; no runs (abstraction and rigid; --jobs, --scheduler "
+    "and --checkpoint are not used).",
+)
 @campaign_options
 @click.option("--json", "json_path", type=WritablePath(), default=None, help="Write trials and rows as JSON.")
 @click.option(
@@ -126,6 +133,7 @@ def planning(
     checkpoint: Path | None,
     json_path: Path | None,
     figure_path: Path | None = None,
+    plan_only: bool = False,
 ) -> None:
     """Planning in the abstract space against a rigid formation and per-robot navigation, on the same seeded
     maps and starts: success, time to goal, contacts, path lengths, plan times and replans."""
@@ -142,6 +150,14 @@ def planning(
             f"unknown method(s) {', '.join(bad)}; choose from {', '.join(METHODS)}", param_hint="--methods"
         )
     sizes = team_sizes(robots)
+    if plan_only:
+        if "per-robot" in method_list:
+            raise click.BadParameter(
+                "per-robot navigation makes no plan: with --plan-only choose abstraction and/or rigid",
+                param_hint="--methods",
+            )
+        _plan_timing(names, sizes, trials, method_list, first_seed, time_limit, json_path)
+        return
     for name in names:  # every scenario a planning scenario, every size within the budget, before any runs
         for n in sizes:
             sc = method_scenario(name, n, first_seed, method_list[0], duration, time_limit)
@@ -216,3 +232,50 @@ def planning(
 
         plot_planning_compare(rows, figure_path)
         console.print(f"wrote {figure_path}")
+
+
+def _plan_timing(
+    names: tuple[str, ...],
+    sizes: tuple[int, ...],
+    trials: int,
+    methods: tuple[str, ...],
+    first_seed: int,
+    time_limit: float | None,
+    json_path: Path | None,
+) -> None:
+    """``compare planning --plan-only``: the time of every trial's plan before the run, in a table."""
+    from skyherd.sim.planning_compare import aggregate_plan_timing, method_scenario, run_plan_timing
+
+    for name in names:  # every scenario a planning scenario, before any plan
+        method_scenario(name, sizes[0], first_seed, methods[0], None, time_limit)
+    total = len(names) * len(sizes) * trials * len(methods)
+    with progress_bar("plans", total) as advance:
+        results = run_plan_timing(names, sizes, trials, methods, advance, first_seed, time_limit)
+    rows = aggregate_plan_timing(results)
+    table = Table(title=f"plan before the run: {trials} seed(s) from {first_seed}, one plan at a time")
+    for col in (
+        "scenario",
+        "N",
+        "method",
+        "planned",
+        "wall (median / max, s)",
+        "CPU (median / max, s)",
+        "attempts (max)",
+        "slowest seed",
+    ):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(
+            Path(r["scenario"]).stem if r["scenario"].endswith(".toml") else r["scenario"],
+            str(r["N"]),
+            r["method"],
+            f"{r['planned']}/{r['seeds']}" + (f", {r['no_map']} no map" if r["no_map"] else ""),
+            f"{fmt(r['wall_median'], 3)} / {fmt(r['wall_max'], 3)}",
+            f"{fmt(r['cpu_median'], 3)} / {fmt(r['cpu_max'], 3)}",
+            "-" if r["attempts_max"] is None else str(r["attempts_max"]),
+            str(r["slowest_seed"]),
+        )
+    console.print(table)
+    if json_path:
+        write_json(json_path, {"trials": results, "rows": rows})
+        console.print(f"wrote {json_path}")

@@ -234,6 +234,88 @@ def run_planning_campaign(
     )
 
 
+def plan_timing_trial(
+    scenario: str, n: int, seed: int, method: str, time_limit: float | None = None
+) -> dict[str, Any]:
+    """The plan before the run of one trial, made alone (``build_plan``: the planner and its independent
+    check, every attempt): its wall and CPU time (s, all attempts together), the attempts, and whether a
+    plan was found. Only ``abstraction`` and ``rigid`` plan."""
+    from skyherd.sim.compose import build_plan
+
+    if method == "per-robot":
+        raise ScenarioError("per-robot navigation makes no plan: time the abstraction or rigid")
+    head: dict[str, Any] = {"scenario": scenario, "N": n, "seed": seed, "method": method}
+    try:
+        sc = method_scenario(scenario, n, seed, method, None, time_limit)
+    except ScenarioError as err:
+        return head | {"status": "no map", "reason": str(err), "wall": None, "cpu": None, "attempts": 0}
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    try:
+        report = build_plan(sc).report
+    except PlanningError as err:
+        wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+        return head | {"status": "no plan", "reason": str(err), "wall": wall, "cpu": cpu, "attempts": None}
+    return head | {
+        "status": "planned",
+        "reason": "",
+        "wall": float(sum(report.plan_times)),
+        "cpu": float(sum(report.plan_cpu_times)),
+        "attempts": len(report.plan_times),
+    }
+
+
+def run_plan_timing(
+    scenarios: tuple[str, ...],
+    sizes: tuple[int, ...],
+    trials: int,
+    methods: tuple[str, ...] = ("abstraction",),
+    progress: Callable[[int], None] | None = None,
+    first_seed: int = 0,
+    time_limit: float | None = None,
+) -> list[dict[str, Any]]:
+    """``plan_timing_trial`` of every (scenario, N, seed, method), one after the other in this process (a
+    plan's time is its own, not shared with other trials)."""
+    out = []
+    for scenario in scenarios:
+        for n in sizes:
+            for method in methods:
+                for seed in range(first_seed, first_seed + trials):
+                    out.append(plan_timing_trial(scenario, n, seed, method, time_limit))
+                    if progress is not None:
+                        progress(1)
+    return out
+
+
+def aggregate_plan_timing(trials: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (scenario, N, method) of ``run_plan_timing``: seeds planned, wall and CPU time per plan
+    (median, max; every attempt of a seed together), the most attempts, and the slowest seed."""
+    groups: dict[tuple[str, int, str], list[dict[str, Any]]] = {}
+    for r in trials:
+        groups.setdefault((r["scenario"], r["N"], r["method"]), []).append(r)
+    rows = []
+    for (scenario, n, method), rs in groups.items():
+        timed = [r for r in rs if r["wall"] is not None]
+        slowest = max(timed, key=lambda r: r["wall"]) if timed else None
+        rows.append(
+            {
+                "scenario": scenario,
+                "N": n,
+                "method": method,
+                "seeds": len(rs),
+                "planned": sum(r["status"] == "planned" for r in rs),
+                "no_plan": sum(r["status"] == "no plan" for r in rs),
+                "no_map": sum(r["status"] == "no map" for r in rs),
+                "wall_median": _stat([r["wall"] for r in timed], np.median),
+                "wall_max": _stat([r["wall"] for r in timed], np.max),
+                "cpu_median": _stat([r["cpu"] for r in timed], np.median),
+                "cpu_max": _stat([r["cpu"] for r in timed], np.max),
+                "attempts_max": max((r["attempts"] for r in rs if r["attempts"]), default=None),
+                "slowest_seed": None if slowest is None else slowest["seed"],
+            }
+        )
+    return rows
+
+
 def _stat(values: list[float], how: Callable[[Any], Any]) -> float | None:
     return float(how(values)) if values else None
 
