@@ -1,10 +1,12 @@
-"""The planner's validity test of a state compiled with numba: the same test, the same numbers.
+"""The planner's validity test of a state compiled with numba: the same test as the numpy code it replaced.
 
 OMPL asks ``AbstractPlanner.state_valid`` about tens of thousands of states per plan, one at a time, so each
 answer must cost microseconds: in numpy, the calls on arrays of a hundred robots cost more than their sums.
-These loops do the sums of the numpy code they replaced, in the same order (no fast-math, no fused
-multiply-adds), so a state gets the same answer and a seed the same plan (``tests/test_planning.py``
-replays recorded states).
+These loops do the numpy code's sums in the same order (no fast-math, no fused multiply-adds). Numpy's
+matrix product may fuse a multiply and an add where they do not, so a distance can differ in its last bit and
+an answer only for a state within that of its threshold; on the built-in scenarios every plan of seeds
+0-99 at 25 and 100 robots is the same to the last bit (docs/planning.md). ``tests/test_planning.py`` checks
+the answers against a brute force on random states and the loops against numpy.
 
 - ``state_test``: all of ``AbstractPlanner.state_valid`` but the polygons (the packing bound, the symmetric
   map, the pairs, the discs), in one call from Python.

@@ -134,7 +134,8 @@ class TeamModel:
         self.consts = np.array([*self._h, *self._ih, self.closest, self.k_max])
         """(h00, h01, h11, i00, i01, i11, closest, k_max): Sigma0^(1/2), Sigma0^(-1/2), the closest pair and
         the largest Mahalanobis distance, for ``plan_kernel``."""
-        self._pairs = (self._norms, np.empty((2, 0)) if self.diffs is None else self.diffs)
+        self.pairs = (self._norms, np.empty((2, 0)) if self.diffs is None else self.diffs)
+        """(norms, diffs) of the listed pairs for ``plan_kernel`` (diffs (2, 0): not listed)."""
 
     @property
     def n(self) -> int:
@@ -148,8 +149,8 @@ class TeamModel:
 
     def symmetric_map_of(self, s00: float, s01: float, s11: float) -> tuple[float, float, float]:
         """``symmetric_map`` of Sigma = [[s00, s01], [s01, s11]], as floats (m00, m01, m11)."""
-        m00, m01, m11 = kernel_symmetric_map(s00, s01, s11, self.consts)
-        return float(m00), float(m01), float(m11)
+        m: tuple[float, float, float] = kernel_symmetric_map(s00, s01, s11, self.consts)
+        return m
 
     def predict(self, mu: Array, m: Array) -> Array:
         """(N, 2) reference points mu + M d_i."""
@@ -430,18 +431,16 @@ class AbstractPlanner:
         x, y, theta, s1, s2 = a.tolist() if isinstance(a, np.ndarray) else a
         s_min = admissible_min(team.n, cfg.packing_radius)
         code, m00, m01, m11, reach, within = state_test(
-            x, y, theta, s1, s2, s_min, self.separation_needed, cfg.rigid, team.consts, *team._pairs,
+            x, y, theta, s1, s2, s_min, self.separation_needed, cfg.rigid, team.consts, *team.pairs,
             team.d, self._centers, self._reach, self._reach2,
         )  # fmt: skip
         if code == 0:
             return False
-        if code == 2:  # the pairs of a team too large to list them: a k-d tree
-            m = np.array([[m00, m01], [m01, m11]])
-            if team.min_separation(m, within=within) < self.separation_needed:
-                return False
+        m = np.array([[m00, m01], [m01, m11]])  # only for what is not compiled, below
+        if code == 2 and team.min_separation(m, within=within) < self.separation_needed:
+            return False  # the pairs of a team too large to list them: a k-d tree
         if not self._polygons_near(x, y, reach):
             return True
-        m = np.array([[m00, m01], [m01, m11]])
         return self._clear_of_polygons(team.predict(np.array([x, y]), m))
 
     def derived_s_max(self, team: TeamModel, goal: Array) -> float:
@@ -867,20 +866,13 @@ class AbstractPlanner:
         theta0 = float(a_from[2])
         j = 2 if fixed_theta else 3  # index of log s1
 
-        def to_a(s: Any) -> Array:
-            a = np.empty(5)
-            a[0], a[1] = s[0], s[1]
-            a[2] = theta0 if fixed_theta else s[2]
-            if cfg.rigid:
-                a[3:] = shape0
-            else:
-                a[3], a[4] = math.exp(s[j]), math.exp(s[j + 1])
-            return a
-
-        def values(s: Any) -> list[float]:  # to_a's numbers, as a list (OMPL asks about many states)
+        def values(s: Any) -> list[float]:  # an OMPL state's abstract state, as floats (asked of many)
             if cfg.rigid:
                 return [s[0], s[1], s[2], float(shape0[0]), float(shape0[1])]
             return [s[0], s[1], theta0 if fixed_theta else s[2], math.exp(s[j]), math.exp(s[j + 1])]
+
+        def to_a(s: Any) -> Array:
+            return np.array(values(s))
 
         def state(a: Array) -> Any:
             s = space.allocState()

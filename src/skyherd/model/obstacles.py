@@ -225,7 +225,7 @@ class ObstacleMap:
             if ni * nj > GRID_CELLS_MAX:
                 return None
             grid = np.full((ni, nj), np.nan)
-            self._grid.update(d=grid, origin=np.array([i0, j0]), origin_xy=(i0, j0))
+            self._grid.update(d=grid, origin=(i0, j0))
         return grid
 
     def polygon_distance_floor(self, point: ArrayLike) -> float:
@@ -242,7 +242,7 @@ class ObstacleMap:
         grid = self._cell_grid()
         if grid is None:
             return -math.inf
-        i0, j0 = self._grid["origin_xy"]
+        i0, j0 = self._grid["origin"]
         i, j = round(x / CLEARANCE_CELL) - i0, round(y / CLEARANCE_CELL) - j0
         if not (0 <= i < grid.shape[0] and 0 <= j < grid.shape[1]):
             return -math.inf

@@ -248,7 +248,7 @@ def plan_timing_trial(
     try:
         sc = method_scenario(scenario, n, seed, method, None, time_limit)
     except ScenarioError as err:
-        return head | {"status": "no map", "reason": str(err), "wall": None, "cpu": None, "attempts": 0}
+        return head | {"status": "no map", "reason": str(err), "wall": None, "cpu": None, "attempts": None}
     wall0, cpu0 = time.perf_counter(), time.process_time()
     try:
         report = build_plan(sc).report
@@ -289,11 +289,8 @@ def run_plan_timing(
 def aggregate_plan_timing(trials: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per (scenario, N, method) of ``run_plan_timing``: seeds planned, wall and CPU time per plan
     (median, max; every attempt of a seed together), the most attempts, and the slowest seed."""
-    groups: dict[tuple[str, int, str], list[dict[str, Any]]] = {}
-    for r in trials:
-        groups.setdefault((r["scenario"], r["N"], r["method"]), []).append(r)
     rows = []
-    for (scenario, n, method), rs in groups.items():
+    for (scenario, n, method), rs in _by_case(trials).items():
         timed = [r for r in rs if r["wall"] is not None]
         slowest = max(timed, key=lambda r: r["wall"]) if timed else None
         rows.append(
@@ -316,6 +313,14 @@ def aggregate_plan_timing(trials: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
+def _by_case(trials: list[dict[str, Any]]) -> dict[tuple[str, int, str], list[dict[str, Any]]]:
+    """The trials grouped by (scenario, N, method), in order of first appearance."""
+    groups: dict[tuple[str, int, str], list[dict[str, Any]]] = {}
+    for r in trials:
+        groups.setdefault((r["scenario"], r["N"], r["method"]), []).append(r)
+    return groups
+
+
 def _stat(values: list[float], how: Callable[[Any], Any]) -> float | None:
     return float(how(values)) if values else None
 
@@ -331,11 +336,8 @@ def aggregate_planning(trials: list[dict[str, Any]]) -> list[dict[str, Any]]:
     trials with any contact, total contacts, time to goal (median, max), path lengths (mean), plan times
     (median of the trials' medians, max) and replans, and the most common kinds of failure
     (``failure_kind``)."""
-    groups: dict[tuple[str, int, str], list[dict[str, Any]]] = {}
-    for r in trials:
-        groups.setdefault((r["scenario"], r["N"], r["method"]), []).append(r)
     rows = []
-    for (scenario, n, method), rs in groups.items():
+    for (scenario, n, method), rs in _by_case(trials).items():
         valid = [r for r in rs if r["status"] != "no map"]
         reached = [r for r in valid if r["reached"]]
         reasons: dict[str, int] = {}
