@@ -305,3 +305,35 @@ def test_the_triads_open_a_near_pair_before_it_is_in_danger() -> None:
     assert rel_null_residual(q, u) <= 1e-9
     paper = AvoidanceConfig(lookahead=0.0)  # the paper's rule acts only from D on
     assert not np.any(avoidance_from_pairs(q, near_pairs(q, paper), paper).u_hat)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=seeds, n=st.integers(2, 70), spacing=st.sampled_from([0.3, 0.45, 0.6, 1.0]))
+def test_near_pairs_are_the_k_d_tree_s_pairs_below_and_above_the_small_team_size(
+    seed: int, n: int, spacing: float
+) -> None:
+    """Up to SMALL_TEAM robots every pair is tested, above it a k-d tree finds the candidates: either way
+    the same set of pairs closer than R (each once, i < j)."""
+    q = packed(np.random.default_rng(seed), n, spacing, 0.1)
+    got = near_pairs(q, CFG)
+    assert np.all(got[:, 0] < got[:, 1])
+    d2 = ((q[:, None, :] - q[None, :, :]) ** 2).sum(axis=2)
+    i, j = np.nonzero(np.triu(d2 < CFG.reach**2, 1))
+    want = {(int(a), int(b)) for a, b in zip(i, j, strict=True)}
+    assert {(int(a), int(b)) for a, b in got} == want
+    assert len(got) == len(want)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=seeds, k=st.integers(0, 12))
+def test_a_robot_s_own_view_gives_its_avoidance_and_its_danger(seed: int, k: int) -> None:
+    """SensedNeighbours (what robot_step reads) gives robot_avoidance's u^ and in_danger's flag, the latter
+    now from the rule's own pair test."""
+    from skyherd.ground.avoidance import SensedNeighbours
+
+    rng = np.random.default_rng(seed)
+    q = rng.normal(size=2)
+    nb = q + rng.uniform(-1.2, 1.2, size=(k, 2))
+    u_hat, danger = SensedNeighbours(q, nb).avoidance(CFG)
+    np.testing.assert_array_equal(u_hat, robot_avoidance(q, nb, CFG))
+    assert bool(danger) == in_danger(q, nb, CFG)

@@ -88,9 +88,10 @@ def test_speed_limit_scales_the_whole_command() -> None:
     np.testing.assert_allclose(ratio, ratio[0])
 
 
-def test_speed_bound_and_covariance_command_are_their_formulas_bit_for_bit(rng: np.random.Generator) -> None:
+def test_speed_bound_and_covariance_command_are_their_formulas(rng: np.random.Generator) -> None:
     """The speed bound is |mu_dot| + ||A R diag(k sqrt s)||_2 (numpy's spectral norm), and the covariance
-    form's a_dot is Sigma_dot written in the frame of a (R^T Sigma_dot R), to the last bit."""
+    form's a_dot is Sigma_dot written in the frame of a (R^T Sigma_dot R), both to a few ulps of the
+    formulas written with numpy's matrix products (the controller's float algebra rounds differently)."""
     ctl = AbstractController(ControllerConfig(speed_limit=None))
     for _ in range(500):
         a = np.array([*rng.normal(size=2), rng.uniform(-7, 7), *(10 ** rng.uniform(-2, 1, 2))])
@@ -99,7 +100,7 @@ def test_speed_bound_and_covariance_command_are_their_formulas_bit_for_bit(rng: 
         c, s = np.cos(a[2]), np.sin(a[2])
         rot = np.array([[c, -s], [s, c]])
         want = float(np.hypot(*mu_dot) + np.linalg.norm(mat @ rot * (2.5 * np.sqrt(a[3:])), 2))
-        assert fastest_robot_speed(a, a_dot, 2.5).hex() == want.hex()
+        assert fastest_robot_speed(a, a_dot, 2.5) == pytest.approx(want, rel=1e-14)
         a_des = a + rng.normal(size=5) * [1, 1, 1, 0, 0]
         sig_dot = sigma_dot(a_des, a_dot) + 2.0 * (to_covariance(a_des)[1] - to_covariance(a)[1])
         body = rot.T @ sig_dot @ rot
@@ -107,7 +108,25 @@ def test_speed_bound_and_covariance_command_are_their_formulas_bit_for_bit(rng: 
         want_dot = np.array([*mu_want, body[0, 1] / (a[3] - a[4]), body[0, 0], body[1, 1]])
         a_b, got = ctl.command(a, a_des, a_dot)
         np.testing.assert_array_equal(a_b, a)
-        np.testing.assert_array_equal(got.view(np.uint64), want_dot.view(np.uint64))
+        np.testing.assert_array_equal(got[:2], want_dot[:2])
+        scale = float(np.abs(sig_dot).max())
+        np.testing.assert_allclose(got[3:], want_dot[3:], rtol=0, atol=16 * np.spacing(scale))
+        np.testing.assert_allclose(
+            got[2], want_dot[2], rtol=0, atol=16 * np.spacing(scale) / abs(a[3] - a[4])
+        )
+
+
+def test_spectral_norm_closed_form_is_the_largest_singular_value() -> None:
+    """The 2 x 2 closed form against numpy's SVD on random, rank-one, diagonal and tiny / huge matrices."""
+    from skyherd.aerial.controller import spectral_norm_2x2
+
+    rng = np.random.default_rng(11)
+    cases = [rng.normal(size=(2, 2)) * 10 ** rng.uniform(-8, 8) for _ in range(2000)]
+    cases += [np.outer(rng.normal(size=2), rng.normal(size=2)) for _ in range(200)]
+    cases += [np.diag(rng.normal(size=2)) for _ in range(200)] + [np.zeros((2, 2))]
+    for m in cases:
+        want = float(np.linalg.svd(m, compute_uv=False).max())
+        assert spectral_norm_2x2(*m.ravel().tolist()) == pytest.approx(want, rel=4e-16 * 8, abs=0)
 
 
 def test_speed_bound_of_a_non_finite_command_fails_as_numpy_does() -> None:

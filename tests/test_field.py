@@ -149,10 +149,18 @@ def test_the_2x2_eigensolver_is_lapacks_bit_for_bit(rng: np.random.Generator) ->
         assert field._eigh_2x2(m) is None
 
 
+def _close(got: np.ndarray, want: np.ndarray, ulps: float = 8.0) -> None:
+    """Equal to within a few units in the last place of the largest entry (float algebra against numpy's
+    matrix products, which round differently: fused multiply-adds)."""
+    scale = float(np.abs(want).max())
+    np.testing.assert_allclose(got, want, rtol=0, atol=ulps * np.spacing(scale))
+
+
 def test_lyapunov_solution_and_noncompressive_part_match_their_numpy_definitions(
     rng: np.random.Generator,
 ) -> None:
-    """A Sigma + Sigma A = rate and A_+ give, bit for bit, the formulas written with np.linalg.eigh."""
+    """A Sigma + Sigma A = rate and A_+ give the formulas written with np.linalg.eigh, to a few ulps; A
+    solves the equation and A_+ is positive semi-definite and equal to A where A already is."""
     for _ in range(2000):
         a = np.array([*rng.normal(size=2), rng.uniform(-7, 7), *(10 ** rng.uniform(-3, 2, 2))])
         a_dot = _a_dot(rng)
@@ -161,13 +169,21 @@ def test_lyapunov_solution_and_noncompressive_part_match_their_numpy_definitions
         lam, vec = np.linalg.eigh(sig)
         want = vec @ ((vec.T @ rate @ vec) / (lam[:, None] + lam[None, :])) @ vec.T
         got = solve_symmetric_lyapunov(sig, rate)
-        np.testing.assert_array_equal(_bits(got), _bits(want))
+        _close(got, want, ulps=64 * max(1.0, float(lam[1] / lam[0])))
+        size = float(np.abs(got).max() * np.abs(sig).max() + np.abs(rate).max())
+        np.testing.assert_allclose(got @ sig + sig @ got, rate, rtol=0, atol=64 * np.spacing(size))
+        np.testing.assert_array_equal(lyapunov_field_matrix(a, a_dot)[1], got)
         mat = rng.normal(size=(2, 2))
         sym = 0.5 * (mat + mat.T)
         lam, vec = np.linalg.eigh(sym)
-        np.testing.assert_array_equal(
-            _bits(noncompressive_part(mat)), _bits((vec * np.maximum(lam, 0)) @ vec.T)
-        )
+        plus = noncompressive_part(mat)
+        _close(plus, (vec * np.maximum(lam, 0)) @ vec.T)
+        assert np.linalg.eigvalsh(plus).min() >= -1e-15
+        if lam.min() >= 0:
+            _close(plus, sym)
+    # a non-square or non-finite case goes through numpy
+    with np.errstate(invalid="ignore"):
+        assert np.isnan(solve_symmetric_lyapunov(np.full((2, 2), np.nan), np.eye(2))).all()
 
 
 def test_field_matrix_is_the_sum_of_eq11_bit_for_bit(rng: np.random.Generator) -> None:

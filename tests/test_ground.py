@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from skyherd.abstraction import velocity_field
-from skyherd.errors import ScenarioError
+from skyherd.errors import ConfigurationError, ScenarioError
 from skyherd.ground import (
     DiffDrive,
     GroundConfig,
@@ -22,7 +22,7 @@ from skyherd.ground import (
     wheels_to_unicycle,
 )
 from skyherd.transport.broadcast import Broadcast
-from skyherd.world.kinematic import KinematicWorld, half_turn
+from skyherd.world.kinematic import _SERIES, SERIES_MAX, KinematicWorld, half_turn
 
 seeds = st.integers(min_value=0, max_value=2**32 - 1)
 
@@ -85,12 +85,14 @@ def test_bad_robot_parameters(field: str, value: float) -> None:
 
 
 def test_half_turn_series_matches_trig() -> None:
-    for x_max in [1e-6, 0.01, 0.1, 0.24, 0.5, 2.0]:
-        x = np.linspace(-x_max, x_max, 101)
-        cos, sin, sinc = half_turn(x)
-        np.testing.assert_allclose(cos, np.cos(x), atol=1e-15)
-        np.testing.assert_allclose(sin, np.sin(x), atol=1e-15)
-        np.testing.assert_allclose(sinc, np.sinc(x / np.pi), atol=1e-15)
+    """cos, sin and sinc of the half turn, by the series below SERIES_MAX and by trig from there, within
+    2e-16 of numpy's, on both sides of SERIES_MAX."""
+    xs = [0.0, 1e-300, 1e-9, -1e-9, SERIES_MAX, -SERIES_MAX, np.nextafter(SERIES_MAX, 0), 0.5, 2.0, -3.0]
+    xs += list(np.linspace(-0.3, 0.3, 601)) + list(10.0 ** np.arange(-12, 0))
+    for x in xs:
+        cos, sin, sinc = half_turn(float(x), _SERIES)
+        assert abs(cos - np.cos(x)) <= 2e-16 and abs(sin - np.sin(x)) <= 2e-16, x
+        assert abs(sinc - np.sinc(x / np.pi)) <= 2e-16, x
 
 
 def test_world_integrates_arcs_exactly() -> None:
@@ -108,6 +110,30 @@ def test_world_integrates_arcs_exactly() -> None:
     np.testing.assert_allclose(pose[:2], expected, atol=1e-10)
     assert np.isclose(np.angle(np.exp(1j * (pose[2] - w[0] * t))), 0, atol=1e-10)
     np.testing.assert_allclose(np.linalg.norm(world.heading, axis=1), 1.0, atol=1e-12)
+
+
+def test_world_steps_each_robot_on_its_own(rng: np.random.Generator) -> None:
+    """Stepping the team in blocks of rows, or one robot alone, gives every robot the state of stepping the
+    whole team at once (no robot's update reads another's); wheel speeds of the wrong size are refused."""
+    robot = DiffDrive()
+    n = 37
+    pose = np.column_stack([rng.normal(size=(n, 2)), rng.uniform(-np.pi, np.pi, n)])
+    left, right = rng.normal(size=n) * 0.2, rng.normal(size=n) * 0.2
+    left[:5] = [0.0, 0.3, -0.3, 0.4, 0.0]
+    right[:5] = [0.0, 0.3, 0.3, -0.4, 1e-12]  # standing, straight, turning on the spot both ways, a hair
+    whole, blocks = KinematicWorld(pose, robot), KinematicWorld(pose, robot)
+    for _ in range(20):
+        whole.step(left, right, 0.02)
+        for rows in (slice(0, 10), slice(10, 11), slice(11, n)):
+            blocks.step(left[rows], right[rows], 0.02, rows)
+    np.testing.assert_array_equal(blocks.q, whole.q)
+    np.testing.assert_array_equal(blocks.heading, whole.heading)
+    alone = KinematicWorld(pose[3:4], robot)
+    for _ in range(20):
+        alone.step(left[3:4], right[3:4], 0.02)
+    np.testing.assert_array_equal(alone.q[0], whole.q[3])
+    with pytest.raises(ConfigurationError, match="wheel speeds"):
+        whole.step(left[:3], right[:3], 0.02, slice(0, 4))
 
 
 def test_robot_step_is_the_same_alone_or_stacked(rng: np.random.Generator) -> None:

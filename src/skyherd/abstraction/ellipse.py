@@ -49,14 +49,22 @@ def rotation(theta: float) -> NDArray[np.float64]:
     return np.array([[c, -s], [s, c]])
 
 
+def covariance_entries(theta: float, s1: float, s2: float) -> tuple[float, float, float]:
+    """(Sigma_xx, Sigma_xy, Sigma_yy) of Sigma = R(theta) diag(s1, s2) R(theta)^T, on floats.
+
+    The broadcast's algebra is a handful of 2 x 2 products per step; on Python floats they cost a fraction
+    of numpy's call overhead. Sigma_xy is formed once, so Sigma is exactly symmetric.
+    """
+    c, s = math.cos(theta), math.sin(theta)
+    cs = c * s
+    return c * c * s1 + s * s * s2, cs * s1 - cs * s2, s * s * s1 + c * c * s2
+
+
 def to_covariance(a: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(mu, Sigma) with Sigma = R(theta) diag(s1, s2) R(theta)^T (MATH.md section 1)."""
-    a = np.asarray(a, dtype=float)
-    _, _, theta, s1, s2 = a.tolist()
-    c, s = math.cos(theta), math.sin(theta)
-    # R diag(s1, s2), then times R^T (numpy's 2 x 2 product, so the rounding is the matrix product's)
-    scaled = np.array([[c * s1, -s * s2], [s * s1, c * s2]])
-    return a[MU].copy(), scaled @ np.array([[c, -s], [s, c]]).T
+    mu_x, mu_y, theta, s1, s2 = np.asarray(a, dtype=float).tolist()
+    xx, xy, yy = covariance_entries(theta, s1, s2)
+    return np.array([mu_x, mu_y]), np.array([[xx, xy], [xy, yy]])
 
 
 def from_covariance(mu: ArrayLike, sigma: ArrayLike, theta_ref: float | None = None) -> NDArray[np.float64]:

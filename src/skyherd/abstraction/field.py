@@ -17,7 +17,7 @@ import sys
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from skyherd.abstraction.ellipse import MU, rotation, to_covariance
+from skyherd.abstraction.ellipse import MU, covariance_entries
 
 
 def h_matrices(theta: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
@@ -36,9 +36,16 @@ def field_matrix(a: ArrayLike, a_dot: ArrayLike) -> tuple[NDArray[np.float64], N
     A = theta_dot (s1 - s2)/(s1 + s2) H3 + s1_dot/(4 s1) H1 + s2_dot/(4 s2) H2. Bounded as s1 -> s2: the
     rotation term fades with s1 - s2.
     """
+    mu_x_dot, mu_y_dot, first, off, second = field_matrix_entries(a, a_dot)
+    return np.array([mu_x_dot, mu_y_dot]), np.array([[first, off], [off, second]])
+
+
+def field_matrix_entries(a: ArrayLike, a_dot: ArrayLike) -> tuple[float, float, float, float, float]:
+    """(mu_x_dot, mu_y_dot, A_xx, A_xy, A_yy) of ``field_matrix``, on floats (a degenerate shape divides
+    as numpy does: inf, NaN)."""
     _, _, theta, s1, s2 = np.asarray(a, dtype=float).tolist()
     mu_x_dot, mu_y_dot, theta_dot, s1_dot, s2_dot = np.asarray(a_dot, dtype=float).tolist()
-    if s1 == 0.0 or s2 == 0.0 or s1 + s2 == 0.0:  # a degenerate shape divides as numpy does (inf, NaN)
+    if s1 == 0.0 or s2 == 0.0 or s1 + s2 == 0.0:
         s1, s2 = np.float64(s1), np.float64(s2)
     c, s = math.cos(2 * theta), math.sin(2 * theta)
     k3 = theta_dot * (s1 - s2) / (s1 + s2)
@@ -48,18 +55,28 @@ def field_matrix(a: ArrayLike, a_dot: ArrayLike) -> tuple[NDArray[np.float64], N
     first = k3 * -s + k1 * (1 + c) + k2 * (1 - c)
     off = k3 * c + k1 * s + k2 * -s
     second = k3 * s + k1 * (1 - c) + k2 * (1 + c)
-    mat = np.array([[first, off], [off, second]])
-    return np.array([mu_x_dot, mu_y_dot]), mat
+    return mu_x_dot, mu_y_dot, float(first), float(off), float(second)
 
 
 def sigma_dot(a: ArrayLike, a_dot: ArrayLike) -> NDArray[np.float64]:
     """d/dt [R diag(s1, s2) R^T] along a_dot; theta_dot enters only as theta_dot (s1 - s2)."""
+    xx, xy, yy = sigma_dot_entries(a, a_dot)
+    return np.array([[xx, xy], [xy, yy]])
+
+
+def sigma_dot_entries(a: ArrayLike, a_dot: ArrayLike) -> tuple[float, float, float]:
+    """(xx, xy, yy) of ``sigma_dot``, on floats: R [[s1_dot, shear], [shear, s2_dot]] R^T."""
     _, _, theta, s1, s2 = np.asarray(a, dtype=np.float64).tolist()
     _, _, theta_dot, s1_dot, s2_dot = np.asarray(a_dot, dtype=np.float64).tolist()
-    shear = theta_dot * (s1 - s2)
-    body: NDArray[np.float64] = np.array([[s1_dot, shear], [shear, s2_dot]])
-    r = rotation(theta)
-    return r @ body @ r.T
+    return rotated(math.cos(theta), math.sin(theta), s1_dot, theta_dot * (s1 - s2), s2_dot)
+
+
+def rotated(c: float, s: float, b00: float, b01: float, b11: float) -> tuple[float, float, float]:
+    """(xx, xy, yy) of R B R^T for the symmetric B = [[b00, b01], [b01, b11]] and R = [[c, -s], [s, c]];
+    R^T B R with -s."""
+    cc, ss, cs = c * c, s * s, c * s
+    cross = 2.0 * cs * b01
+    return cc * b00 - cross + ss * b11, cs * (b00 - b11) + (cc - ss) * b01, ss * b00 + cross + cc * b11
 
 
 _EPS = 0.5 * sys.float_info.epsilon
@@ -84,6 +101,18 @@ def _eigh_2x2(sym: NDArray[np.float64]) -> tuple[tuple[float, float], NDArray[np
     magnitudes where LAPACK would rescale, and for NaN or infinite entries.
     """
     (d1, _), (e, d2) = sym.tolist()
+    out = eigh_2x2_entries(d1, e, d2)
+    if out is None:
+        return None
+    l1, l2, v00, v01, v10, v11 = out
+    return (l1, l2), np.array([[v00, v01], [v10, v11]])
+
+
+def eigh_2x2_entries(
+    d1: float, e: float, d2: float
+) -> tuple[float, float, float, float, float, float] | None:
+    """``_eigh_2x2`` of [[d1, e], [e, d2]] on floats: (lambda_1, lambda_2, v00, v01, v10, v11), the
+    eigenvectors as columns; None where LAPACK would rescale or the entries are not finite."""
     if not (math.isfinite(d1 + d2 + e) and _PLAIN[0] <= max(abs(d1), abs(d2), abs(e)) <= _PLAIN[1]):
         return None
     eps2 = _EPS * _EPS
@@ -93,8 +122,8 @@ def _eigh_2x2(sym: NDArray[np.float64]) -> tuple[tuple[float, float], NDArray[np
         small = e * e <= (eps2 * abs(d1)) * abs(d2) + _SAFMIN
     if e == 0.0 or abs(e) <= (math.sqrt(abs(d1)) * math.sqrt(abs(d2))) * _EPS or small:
         if d2 < d1:  # already diagonal: the eigenvectors are the axes
-            return (d2, d1), np.array([[0.0, 1.0], [1.0, 0.0]])
-        return (d1, d2), np.array([[1.0, 0.0], [0.0, 1.0]])
+            return d2, d1, 0.0, 1.0, 1.0, 0.0
+        return d1, d2, 1.0, 0.0, 0.0, 1.0
     # dlaev2(d1, e, d2)
     total, diff, twice = d1 + d2, d1 - d2, e + e
     big, other = (d1, d2) if abs(d1) > abs(d2) else (d2, d1)
@@ -126,17 +155,8 @@ def _eigh_2x2(sym: NDArray[np.float64]) -> tuple[tuple[float, float], NDArray[np
     if sign1 == sign2:
         c, s = -s, c
     if lam2 < lam1:
-        return (lam2, lam1), np.array([[-s, c], [c, s]])
-    return (lam1, lam2), np.array([[c, -s], [s, c]])
-
-
-def _eigh(sym: NDArray[np.float64]) -> tuple[tuple[float, float] | NDArray[np.float64], NDArray[np.float64]]:
-    """(eigenvalues ascending, eigenvectors as columns) of a symmetric matrix, as ``np.linalg.eigh``."""
-    out = _eigh_2x2(sym) if sym.shape == (2, 2) else None
-    if out is None:
-        lam, vec = np.linalg.eigh(sym)
-        return lam, vec
-    return out
+        return lam2, lam1, -s, c, c, s
+    return lam1, lam2, c, -s, s, c
 
 
 def solve_symmetric_lyapunov(sigma: ArrayLike, rate: ArrayLike) -> NDArray[np.float64]:
@@ -147,22 +167,52 @@ def solve_symmetric_lyapunov(sigma: ArrayLike, rate: ArrayLike) -> NDArray[np.fl
     """
     sigma = np.asarray(sigma, dtype=np.float64)
     rate = np.asarray(rate, dtype=np.float64)
-    lam, vec = _eigh(sigma)
-    body = vec.T @ rate @ vec
-    if isinstance(lam, tuple):
-        l1, l2 = lam
-        den: NDArray[np.float64] = np.array([[l1 + l1, l1 + l2], [l2 + l1, l2 + l2]])
-    else:
-        den = lam[:, None] + lam[None, :]
-    a_mat: NDArray[np.float64] = vec @ (body / den) @ vec.T
+    if sigma.shape == rate.shape == (2, 2):
+        (sxx, _), (sxy, syy) = sigma.tolist()
+        (r00, r01), (r10, r11) = rate.tolist()
+        out = _lyapunov_entries(sxx, sxy, syy, r00, r01, r10, r11)
+        if out is not None:
+            return np.array([[out[0], out[1]], [out[2], out[3]]])
+    lam, vec = np.linalg.eigh(sigma)
+    a_mat: NDArray[np.float64] = vec @ ((vec.T @ rate @ vec) / (lam[:, None] + lam[None, :])) @ vec.T
     return a_mat
+
+
+def _lyapunov_entries(
+    sxx: float, sxy: float, syy: float, r00: float, r01: float, r10: float, r11: float
+) -> tuple[float, float, float, float] | None:
+    """``solve_symmetric_lyapunov`` on floats: A = V ((V^T rate V) / (lambda_j + lambda_k)) V^T with
+    Sigma = V diag(lambda) V^T (``eigh_2x2_entries``); None where that returns None."""
+    eig = eigh_2x2_entries(sxx, sxy, syy)
+    if eig is None:
+        return None
+    l1, l2, u0, w0, u1, w1 = eig  # the eigenvectors u = (u0, u1) and w = (w0, w1), the columns of V
+    # rate times u and w, then the body V^T rate V, divided entry by entry
+    ru0, ru1 = r00 * u0 + r01 * u1, r10 * u0 + r11 * u1
+    rw0, rw1 = r00 * w0 + r01 * w1, r10 * w0 + r11 * w1
+    x_uu = (u0 * ru0 + u1 * ru1) / (l1 + l1)
+    x_uw = (u0 * rw0 + u1 * rw1) / (l1 + l2)
+    x_wu = (w0 * ru0 + w1 * ru1) / (l2 + l1)
+    x_ww = (w0 * rw0 + w1 * rw1) / (l2 + l2)
+    # V X V^T
+    p0, p1 = x_uu * u0 + x_uw * w0, x_uu * u1 + x_uw * w1  # first row of X V^T
+    q0, q1 = x_wu * u0 + x_ww * w0, x_wu * u1 + x_ww * w1  # its second row
+    return u0 * p0 + w0 * q0, u0 * p1 + w0 * q1, u1 * p0 + w1 * q0, u1 * p1 + w1 * q1
 
 
 def lyapunov_field_matrix(a: ArrayLike, a_dot: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(mu_dot, A) by the covariance form (MATH.md section 2): A Sigma + Sigma A = Sigma_dot."""
-    a_dot = np.asarray(a_dot, dtype=float)
-    _, sig = to_covariance(a)
-    return a_dot[MU].copy(), solve_symmetric_lyapunov(sig, sigma_dot(a, a_dot))
+    a = np.asarray(a, dtype=np.float64)
+    a_dot = np.asarray(a_dot, dtype=np.float64)
+    _, _, theta, s1, s2 = a.tolist()
+    mu_x_dot, mu_y_dot = a_dot[:2].tolist()
+    sxx, sxy, syy = covariance_entries(theta, s1, s2)
+    rxx, rxy, ryy = sigma_dot_entries(a, a_dot)
+    out = _lyapunov_entries(sxx, sxy, syy, rxx, rxy, rxy, ryy)
+    if out is None:  # not finite, or magnitudes LAPACK would rescale: numpy's eigh
+        sig = np.array([[sxx, sxy], [sxy, syy]])
+        return np.array([mu_x_dot, mu_y_dot]), solve_symmetric_lyapunov(sig, sigma_dot(a, a_dot))
+    return np.array([mu_x_dot, mu_y_dot]), np.array([[out[0], out[1]], [out[2], out[3]]])
 
 
 def apply_field(
@@ -205,7 +255,15 @@ def noncompressive_part(mat: ArrayLike) -> NDArray[np.float64]:
     For every vector x, x^T A_+ x >= 0, and A_+ = A where A is already positive semi-definite.
     """
     mat = np.asarray(mat, dtype=np.float64)
+    if mat.shape == (2, 2):
+        (m00, m01), (m10, m11) = mat.tolist()
+        eig = eigh_2x2_entries(m00, 0.5 * (m10 + m01), m11)
+        if eig is not None:
+            l1, l2, u0, w0, u1, w1 = eig
+            p1, p2 = max(l1, 0.0), max(l2, 0.0)
+            off = p1 * u0 * u1 + p2 * w0 * w1
+            return np.array([[p1 * u0 * u0 + p2 * w0 * w0, off], [off, p1 * u1 * u1 + p2 * w1 * w1]])
     sym = 0.5 * (mat + mat.T)
-    lam, vec = _eigh(sym)
+    lam, vec = np.linalg.eigh(sym)
     a_plus: NDArray[np.float64] = (vec * np.maximum(lam, 0.0)) @ vec.T
     return a_plus

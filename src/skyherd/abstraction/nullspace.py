@@ -41,6 +41,7 @@ gives (u~_i - u~_j) . q_ij = q_ij^T A_+ q_ij >= 0.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -163,10 +164,28 @@ def danger_pairs(q: Array, config: AvoidanceConfig) -> NDArray[np.int64]:
     return _exact(q[:, 0], q[:, 1], pairs.astype(np.int64, copy=False), config.danger)
 
 
+SMALL_TEAM = 32
+"""Up to this many robots (one robot's own view, typically) ``near_pairs`` tests every pair: building a
+k-d tree costs more than the N (N - 1) / 2 distances."""
+
+
+@functools.cache
+def _every_pair(n: int) -> NDArray[np.int64]:
+    """Every pair (i, j), i < j, of n robots, (n (n - 1) / 2, 2); kept per n (read-only)."""
+    i, j = np.triu_indices(n, 1)
+    pairs = np.ascontiguousarray(np.column_stack([i, j]).astype(np.int64))
+    pairs.setflags(write=False)
+    return pairs
+
+
 def near_pairs(q: Array, config: AvoidanceConfig) -> NDArray[np.int64]:
-    """All pairs (i, j), i < j, with |q_i - q_j|^2 < R^2 (the triads' input), by a k-d tree."""
-    pairs = cKDTree(q).query_pairs(config.reach, output_type="ndarray")
-    return _exact(q[:, 0], q[:, 1], pairs.astype(np.int64, copy=False), config.reach)
+    """All pairs (i, j), i < j, with |q_i - q_j|^2 < R^2 (the triads' input), by a k-d tree (by testing
+    every pair up to ``SMALL_TEAM`` robots). The rule's result does not depend on the pairs' order."""
+    if q.shape[0] <= SMALL_TEAM:
+        pairs = _every_pair(q.shape[0])
+    else:
+        pairs = cKDTree(q).query_pairs(config.reach, output_type="ndarray").astype(np.int64, copy=False)
+    return _exact(q[:, 0], q[:, 1], pairs, config.reach)
 
 
 def _exact(x: Array, y: Array, pairs: NDArray[np.int64], radius: float) -> NDArray[np.int64]:

@@ -26,8 +26,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import ConfigDict, Field
 
-from skyherd.abstraction.ellipse import S1, S2, THETA, abstract_error, rotation, to_covariance
-from skyherd.abstraction.field import field_matrix, sigma_dot
+from skyherd.abstraction.ellipse import S1, S2, THETA, abstract_error, covariance_entries
+from skyherd.abstraction.field import field_matrix_entries, rotated, sigma_dot_entries
 from skyherd.errors import ScenarioError, ShapeCommandError
 from skyherd.model.diffdrive import SCARAB, DiffDrive
 
@@ -80,33 +80,27 @@ def fastest_robot_speed(a: ArrayLike, a_dot: ArrayLike, extent_sigmas: float) ->
     {d = R diag(k sqrt s1, k sqrt s2) z, |z| <= 1}.
     """
     a = np.asarray(a, dtype=float)
-    mu_dot, mat = field_matrix(a, a_dot)
+    mu_x_dot, mu_y_dot, m00, m01, m11 = field_matrix_entries(a, a_dot)
     _, _, theta, s1, s2 = a.tolist()
-    scale = np.array([extent_sigmas * math.sqrt(max(s1, 0.0)), extent_sigmas * math.sqrt(max(s2, 0.0))])
-    reach = _spectral_norm(mat @ rotation(theta) * scale)
-    return float(np.hypot(mu_dot[0], mu_dot[1]) + reach)
+    c, s = math.cos(theta), math.sin(theta)
+    k1, k2 = extent_sigmas * math.sqrt(max(s1, 0.0)), extent_sigmas * math.sqrt(max(s2, 0.0))
+    # B = A R diag(k1, k2), entry by entry
+    b = (
+        (m00 * c + m01 * s) * k1,
+        (m01 * c - m00 * s) * k2,
+        (m01 * c + m11 * s) * k1,
+        (m11 * c - m01 * s) * k2,
+    )
+    return math.hypot(mu_x_dot, mu_y_dot) + spectral_norm_2x2(*b)
 
 
-try:  # numpy's LAPACK singular values (gesdd), which np.linalg.svd(compute_uv=False) calls
-    from numpy.linalg import _umath_linalg
-
-    _SINGULAR_VALUES = getattr(_umath_linalg, "svd", None)
-except ImportError:  # pragma: no cover - numpy's layout
-    _SINGULAR_VALUES = None
-
-
-def _spectral_norm(m: NDArray[np.float64]) -> float:
-    """||m||_2 of a 2 x 2 matrix, the value of ``np.linalg.norm(m, 2)`` to the last bit.
-
-    Its largest singular value from numpy's own LAPACK call, without np.linalg's checks and error-state
-    setup around it (most of its cost on a 2 x 2); a matrix that is not finite, or an SVD that did not
-    converge, goes through ``np.linalg.svd`` and its errors.
-    """
-    if _SINGULAR_VALUES is not None and all(map(math.isfinite, m.ravel().tolist())):
-        top = float(_SINGULAR_VALUES(m).max())
-        if math.isfinite(top):
-            return top
-    return float(np.linalg.svd(m, compute_uv=False).max())
+def spectral_norm_2x2(b00: float, b01: float, b10: float, b11: float) -> float:
+    """||B||_2, the largest singular value of [[b00, b01], [b10, b11]], in closed form: the mean of
+    |(b00 + b11, b10 - b01)| and |(b00 - b11, b10 + b01)| (a sum of two non-negative terms, so no
+    cancellation). A matrix that is not finite goes to ``np.linalg.svd``, which refuses it."""
+    if not all(map(math.isfinite, (b00, b01, b10, b11))):
+        return float(np.linalg.svd(np.array([[b00, b01], [b10, b11]]), compute_uv=False).max())
+    return 0.5 * (math.hypot(b00 + b11, b10 - b01) + math.hypot(b00 - b11, b10 + b01))
 
 
 def covariance_to_a_dot(
@@ -118,13 +112,20 @@ def covariance_to_a_dot(
     over (s1 - s2). On an exactly circular team every direction is a principal axis, so ``a`` is re-described
     along the eigenvectors of Sigma_dot, where the off-diagonal vanishes and theta_dot = 0.
     """
+    (xx, xy), (_, yy) = np.asarray(sig_dot, dtype=float).tolist()
+    return _in_frame(np.asarray(a, dtype=float), mu_dot, xx, xy, yy)
+
+
+def _in_frame(
+    a: NDArray[np.float64], mu_dot: ArrayLike, xx: float, xy: float, yy: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``covariance_to_a_dot`` for Sigma_dot = [[xx, xy], [xy, yy]], on floats."""
     a = a.copy()
     _, _, theta, s1, s2 = a.tolist()
     if s1 == s2:
-        _, vec = np.linalg.eigh(sig_dot)
+        _, vec = np.linalg.eigh(np.array([[xx, xy], [xy, yy]]))
         a[THETA] = theta = float(np.arctan2(vec[1, 1], vec[0, 1]))
-    r = rotation(theta)
-    (b00, b01), (_, b11) = (r.T @ sig_dot @ r).tolist()
+    b00, b01, b11 = rotated(math.cos(theta), -math.sin(theta), xx, xy, yy)  # R^T Sigma_dot R
     mu_x_dot, mu_y_dot = np.asarray(mu_dot, dtype=float).tolist()
     theta_dot = b01 / (s1 - s2) if s1 != s2 else 0.0
     return a, np.array([mu_x_dot, mu_y_dot, theta_dot, b00, b11])
@@ -159,9 +160,12 @@ class AbstractController:
         else:
             mu, mu_des, mu_dot_des = a_est[:2].tolist(), a_des[:2].tolist(), a_dot_des[:2].tolist()
             mu_dot = [d + cfg.k_mu * (g - m) for m, g, d in zip(mu, mu_des, mu_dot_des, strict=True)]
-            sig_error = to_covariance(a_des)[1] - to_covariance(a_est)[1]
-            sig_dot = sigma_dot(a_des, a_dot_des) + cfg.k_s * sig_error
-            a_out, a_dot = covariance_to_a_dot(a_est, mu_dot, sig_dot)
+            # Sigma_dot_des + k_s (Sigma_des - Sigma), entry by entry
+            des = covariance_entries(*a_des[2:].tolist())
+            est = covariance_entries(*a_est[2:].tolist())
+            rate = sigma_dot_entries(a_des, a_dot_des)
+            xx, xy, yy = (r + cfg.k_s * (d - e) for r, d, e in zip(rate, des, est, strict=True))
+            a_out, a_dot = _in_frame(a_est, mu_dot, xx, xy, yy)
         if isinstance(cfg.speed_limit, float | int):
             fastest = fastest_robot_speed(a_out, a_dot, cfg.extent_sigmas)
             if fastest > cfg.speed_limit:

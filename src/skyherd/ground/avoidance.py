@@ -21,12 +21,21 @@ Array = NDArray[np.float64]
 
 def _view(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConfig) -> Array:
     """The robot first, then the neighbours within ``config.radius`` (farther ones are ignored)."""
-    q = np.asarray(q_i, dtype=float).reshape(2)
+    q = np.asarray(q_i, dtype=float).reshape(1, 2)
     nb = np.asarray(neighbours, dtype=float).reshape(-1, 2)
     if nb.shape[0]:
         dd = nb - q
         nb = nb[(dd * dd).sum(axis=1) <= config.radius**2]
-    return np.vstack([q[None, :], nb])
+    return np.concatenate([q, nb])
+
+
+def _own_rule(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConfig) -> tuple[Array, bool]:
+    """(u^_i, in danger) of the robot first in its own view, by the team rule run on that view."""
+    view = _view(q_i, neighbours, config)
+    if view.shape[0] < 2:
+        return np.zeros(2), False
+    res = avoidance_from_pairs(view, near_pairs(view, config), config, exact=True)
+    return res.u_hat[0].copy(), bool(res.danger[0])
 
 
 def robot_avoidance(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConfig) -> Array:
@@ -41,11 +50,7 @@ def robot_avoidance(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConf
     * as a third: the pair's own two-hop neighbourhood within rho + 2.5 R; the competing candidates and
       their neighbours within 2 rho + R.
     """
-    view = _view(q_i, neighbours, config)
-    if view.shape[0] < 2:
-        return np.zeros(2)
-    u_hat: Array = avoidance_from_pairs(view, near_pairs(view, config), config).u_hat[0].copy()
-    return u_hat
+    return _own_rule(q_i, neighbours, config)[0]
 
 
 def in_danger(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConfig) -> bool:
@@ -66,5 +71,5 @@ class SensedNeighbours:
 
     def avoidance(self, config: AvoidanceConfig) -> tuple[Array, NDArray[np.bool_]]:
         """(u^_i (2,), in danger ()) from this view."""
-        u_hat = robot_avoidance(self.q, self.neighbours, config)
-        return u_hat, np.asarray(in_danger(self.q, self.neighbours, config))
+        u_hat, danger = _own_rule(self.q, self.neighbours, config)
+        return u_hat, np.asarray(danger)

@@ -137,7 +137,8 @@ class RobotNode:
             "pose",
             Pose.from_bytes,
             self.counters,
-            on_message=self._on_pose if self.turn.clock.lockstep else None,
+            on_message=self._on_pose if self.turn.clock.lockstep else self._on_pose_now,
+            keep=self.turn.clock.lockstep,
         )
         self.ctl_in = Inbox(
             self.session,
@@ -180,6 +181,19 @@ class RobotNode:
         with self.cond:
             self.pose = self.waiting = pose
             self._answer_if_ready()
+
+    def _on_pose_now(self, _key: str, pose: Pose) -> None:
+        """Real time, on Zenoh's thread: take the pose and answer it now if its broadcast is in (else the
+        broadcast's arrival answers it, ``_on_broadcast``). A pose older than the one held (reordered on
+        the way) is dropped: only the newest matters."""
+        with self.cond:
+            if self.pose is not None and pose.stamp < self.pose.stamp:
+                return
+            self._link(True)
+            self.pose = pose
+            flags = self.turn.on_pose(pose, self.last)
+            if flags is not None:
+                self._publish(pose, flags)
 
     def _answered(self, pose: Pose) -> Callable[[], bool]:
         """Whether ``pose`` has been answered (by ``_on_pose`` or ``_on_broadcast``)."""
@@ -254,7 +268,7 @@ class RobotNode:
         """Wait for the world's first pose, within what is left of ``startup``; say so every few seconds."""
 
         def missing() -> list[str]:
-            if not self.pose_in.queue.empty():
+            if self.pose is not None or not self.pose_in.queue.empty():
                 return []
             world = "its token is live" if self.live.is_alive("world") else "not seen"
             return [f"the world's first pose on {self.keys.pose(self.opt.robot_id)} (the world: {world})"]
@@ -301,8 +315,13 @@ class RobotNode:
         self.token = self.session.liveliness().declare_token(self.keys.alive("robot", self.opt.robot_id))
         self._first_pose()
         while not self.stop:
+            if not self.turn.clock.lockstep:
+                # real time: poses are answered on arrival (``_on_pose_now``); here only the link is watched
+                self.stop.event.wait(0.1)
+                with self.cond:
+                    self._link(False)
+                continue
             got = self.pose_in.get(0.1)
-            self._link(got is not None)
             if got is None:
                 continue
             pose = got[1]
@@ -312,18 +331,11 @@ class RobotNode:
                     break
                 pose = newer[1]
             with self.cond:
-                if self.turn.clock.lockstep:
-                    # answered on arrival, or when its broadcast came (``_on_pose``); else after the window
-                    self.turn.wait_for_broadcast(self.cond, pose, self.stop.event, self._answered(pose))
-                    if self.answered is not pose:
-                        self.waiting, self.answered = None, pose
-                        self._publish(pose, 0)
-                    continue
-                self.pose = pose
-                self.turn.wait_for_broadcast(self.cond, pose, self.stop.event)
-                flags = self.turn.on_pose(pose, self.last)
-                if flags is not None:
-                    self._publish(pose, flags)
+                # answered on arrival, or when its broadcast came (``_on_pose``); else after the window
+                self.turn.wait_for_broadcast(self.cond, pose, self.stop.event, self._answered(pose))
+                if self.answered is not pose:
+                    self.waiting, self.answered = None, pose
+                    self._publish(pose, 0)
         leaving = self.stop.signal is not None
         if leaving and self.pose is not None:
             with self.cond:

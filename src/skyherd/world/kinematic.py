@@ -2,64 +2,104 @@
 
 Each robot's axle centre moves by the exact unicycle solution for wheel speeds held over the step (an
 arc of a circle), so the only error of a step is that the commands are held constant over it. The state
-is every robot's reference point q_i and heading unit vector, stored component by component so that the
-per-robot arithmetic runs on contiguous memory.
+is every robot's reference point q_i and heading unit vector, stored component by component.
+
+The step is one compiled pass over the robots (numba, ``cache=True``; numba is a dependency): each robot's
+update reads only its own state and wheel speeds, a few dozen floating-point operations that as numpy
+calls over the team would cost more in calls than in arithmetic. Without numba's JIT
+(``NUMBA_DISABLE_JIT=1``) the same function runs as Python, with the same results.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+try:
+    import numba
+
+    _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+except ImportError:  # pragma: no cover - numba is a dependency
+
+    def _jit(f: Any) -> Any:
+        return f
+
+
 from skyherd.errors import ConfigurationError
-from skyherd.model.diffdrive import DiffDrive, wheels_to_unicycle
+from skyherd.model.diffdrive import DiffDrive
 from skyherd.world.state import PlanarState
 
 Array = NDArray[np.float64]
 
-_SERIES_TERMS = (
-    (1 / 2, 1 / 12, 1 / 30, 1 / 56, 1 / 90, 1 / 132),
-    (1 / 6, 1 / 20, 1 / 42, 1 / 72, 1 / 110, 1 / 156),
+_SERIES = np.array(
+    [
+        [1 / 2, 1 / 12, 1 / 30, 1 / 56, 1 / 90, 1 / 132],  # cos x = 1 - x^2/2 (1 - x^2/12 (1 - ...))
+        [1 / 6, 1 / 20, 1 / 42, 1 / 72, 1 / 110, 1 / 156],  # sin(x)/x = 1 - x^2/6 (1 - x^2/20 (1 - ...))
+    ]
 )
+"""The nested coefficients of the cos and sinc series: term k multiplies by x^2 / ((2k+1)(2k+2)), or
+by x^2 / ((2k+2)(2k+3))."""
+
+SERIES_MAX = 0.25
+"""Half-turns below this size take the series (six terms: x^14 / 14! < 1e-19 there); larger ones
+math.cos and math.sin."""
 
 
-_FACTORIALS = tuple((k, 2 * k + 2, math.factorial(2 * k + 2)) for k in range(1, 7))
-
-
-def _terms_needed(x_max: float) -> int:
-    """Terms of the cos / sinc series whose truncation error x^(2k+2)/(2k+2)! is below 1e-16 at x_max."""
-    for k, power, factorial in _FACTORIALS:
-        if x_max**power / factorial < 1e-16:
-            return k
-    return 0
-
-
-def half_turn(half: Array) -> tuple[Array, Array, Array]:
+@_jit
+def half_turn(x: float, series: Array) -> tuple[float, float, float]:
     """cos x, sin x and sin(x)/x of the half-step turn x = omega dt / 2.
 
-    The turn per step is small; for |x| <= 0.25 a Taylor series of a few terms (as many as 1e-16 needs)
-    is cheaper than sin and cos; larger turns use them.
+    The turn per step is small; for |x| < ``SERIES_MAX`` six terms of the Taylor series (a fixed count,
+    so every robot takes the same branch-free path) are cheaper than sin and cos; larger turns use them.
     """
-    x_max = float(np.abs(half).max()) if half.size else 0.0
-    terms = _terms_needed(x_max)
-    if x_max < 0.25 and terms:
-        x2 = half * half
-        out = []
-        for coeffs in _SERIES_TERMS:
-            acc = 1.0 - x2 * coeffs[terms - 1]
-            for c in reversed(coeffs[: terms - 1]):
-                acc *= x2
-                acc *= -c
-                acc += 1.0
-            out.append(acc)
-        cos, sinc = out
-        return cos, half * sinc, sinc
-    cos, sin = np.cos(half), np.sin(half)
-    small = np.abs(half) < 1e-8
-    sinc = np.where(small, 1.0, sin / np.where(small, 1.0, half))
-    return cos, sin, sinc
+    if abs(x) < SERIES_MAX:
+        x2 = x * x
+        cos = 1.0 - x2 * series[0, 5]
+        sinc = 1.0 - x2 * series[1, 5]
+        for k in range(4, -1, -1):
+            cos = 1.0 - x2 * series[0, k] * cos
+            sinc = 1.0 - x2 * series[1, k] * sinc
+        return cos, x * sinc, sinc
+    sin = math.sin(x)
+    return math.cos(x), sin, sin / x
+
+
+@_jit
+def arc_step(
+    q: Array,
+    h: Array,
+    left: Array,
+    right: Array,
+    start: int,
+    wheel_base: float,
+    dt: float,
+    offset: float,
+    series: Array,
+) -> None:
+    """Hold each robot's wheel speeds for dt, in place on q and h (2, N) from column ``start``.
+
+    (v, omega) from the wheels; the axle moves along its arc, whose chord points along the heading turned
+    by half the step's angle (mid = R(x) h), and the heading turns by the whole angle (new = R(x) mid);
+    the reference point, L ahead of the axle, follows: q += v dt sinc(x) mid + L (new - h).
+    """
+    for j in range(left.size):
+        i = start + j
+        v = 0.5 * (left[j] + right[j])
+        x = (0.5 * dt) * ((right[j] - left[j]) / wheel_base)
+        cos, sin, sinc = half_turn(x, series)
+        c, s = h[0, i], h[1, i]
+        mid_c = c * cos - s * sin
+        mid_s = s * cos + c * sin
+        new_c = mid_c * cos - mid_s * sin
+        new_s = mid_s * cos + mid_c * sin
+        chord = v * sinc * dt
+        q[0, i] += chord * mid_c + offset * (new_c - c)
+        q[1, i] += chord * mid_s + offset * (new_s - s)
+        h[0, i] = new_c
+        h[1, i] = new_s
 
 
 class KinematicWorld(PlanarState):
@@ -71,7 +111,7 @@ class KinematicWorld(PlanarState):
             raise ConfigurationError(f"poses must have shape (N, 3) (x, y, heading), got {pose.shape}")
         self.robot = robot
         self._h = np.stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])])
-        self._q = pose[:, :2].T + robot.offset * self._h
+        self._q = np.ascontiguousarray(pose[:, :2].T + robot.offset * self._h)
 
     def set_aerial(self, position: ArrayLike) -> None:
         """The kinematic world has no body for the aerial robot: nothing to move."""
@@ -87,30 +127,14 @@ class KinematicWorld(PlanarState):
 
     def step(self, left: Array, right: Array, dt: float, rows: slice = slice(None)) -> None:
         """Hold the wheel speeds of robots ``rows`` for dt: each axle moves along its exact arc and its
-        heading turns by omega dt; the reference point, L ahead of the axle, follows."""
-        v, omega = wheels_to_unicycle(left, right, self.robot.wheel_base)
-        cos, sin, sinc = half_turn((0.5 * dt) * omega)
-        qx, qy = self._q[0, rows], self._q[1, rows]
-        c, s = self._h[0, rows], self._h[1, rows]
-        # the chord of the arc points along the heading turned by half the step's angle: mid = R(x) h,
-        # new = R(x) mid (each sum formed in place on its first product; the same operations)
-        mid_c = c * cos
-        mid_c -= s * sin
-        mid_s = s * cos
-        mid_s += c * sin
-        new_c = mid_c * cos
-        new_c -= mid_s * sin
-        new_s = mid_s * cos
-        new_s += mid_c * sin
-        chord = v * sinc
-        chord *= dt
-        off = self.robot.offset
-        # q += chord mid + L (new - h)
-        for q_row, mid, new, old in ((qx, mid_c, new_c, c), (qy, mid_s, new_s, s)):
-            turn = new - old
-            turn *= off
-            move = chord * mid
-            move += turn
-            np.add(q_row, move, out=q_row)  # into the state (q_row is a view of it)
-        c[...] = new_c
-        s[...] = new_s
+        heading turns by omega dt; the reference point, L ahead of the axle, follows (``arc_step``)."""
+        start, stop, step = rows.indices(self._q.shape[1])
+        left = np.ascontiguousarray(left, dtype=np.float64).reshape(-1)
+        right = np.ascontiguousarray(right, dtype=np.float64).reshape(-1)
+        if step != 1 or left.size != stop - start or right.size != left.size:
+            raise ConfigurationError(
+                f"wheel speeds for rows {rows} must be {stop - start} contiguous robots' values, got "
+                f"{left.size} and {right.size}"
+            )
+        robot = self.robot
+        arc_step(self._q, self._h, left, right, start, robot.wheel_base, dt, robot.offset, _SERIES)
