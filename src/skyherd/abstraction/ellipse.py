@@ -56,8 +56,8 @@ def covariance_entries(theta: float, s1: float, s2: float) -> tuple[float, float
     of numpy's call overhead. Sigma_xy is formed once, so Sigma is exactly symmetric.
     """
     c, s = math.cos(theta), math.sin(theta)
-    cs = c * s
-    return c * c * s1 + s * s * s2, cs * s1 - cs * s2, s * s * s1 + c * c * s2
+    cc, ss, cs = c * c, s * s, c * s
+    return cc * s1 + ss * s2, cs * (s1 - s2), ss * s1 + cc * s2
 
 
 def to_covariance(a: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -73,9 +73,9 @@ def from_covariance(mu: ArrayLike, sigma: ArrayLike, theta_ref: float | None = N
     Without a reference, theta is the major axis (s1 >= s2), in (-pi/2, pi/2].
     """
     (sxx, sxy), (_, syy) = np.asarray(sigma, dtype=float).tolist()
-    theta0 = 0.5 * float(np.arctan2(2.0 * sxy, sxx - syy))
+    theta0 = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
     mean = 0.5 * (sxx + syy)
-    radius = float(np.hypot(0.5 * (sxx - syy), sxy))
+    radius = math.hypot(0.5 * (sxx - syy), sxy)
     mu = np.asarray(mu)
     theta, s1, s2 = theta0, mean + radius, mean - radius
     if theta_ref is not None:

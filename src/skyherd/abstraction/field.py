@@ -17,7 +17,7 @@ import sys
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from skyherd.abstraction.ellipse import MU, covariance_entries
+from skyherd.abstraction.ellipse import MU
 
 
 def h_matrices(theta: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
@@ -202,16 +202,15 @@ def _lyapunov_entries(
 
 def lyapunov_field_matrix(a: ArrayLike, a_dot: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(mu_dot, A) by the covariance form (MATH.md section 2): A Sigma + Sigma A = Sigma_dot."""
-    a = np.asarray(a, dtype=np.float64)
-    a_dot = np.asarray(a_dot, dtype=np.float64)
-    _, _, theta, s1, s2 = a.tolist()
-    mu_x_dot, mu_y_dot = a_dot[:2].tolist()
-    sxx, sxy, syy = covariance_entries(theta, s1, s2)
-    rxx, rxy, ryy = sigma_dot_entries(a, a_dot)
+    _, _, theta, s1, s2 = np.asarray(a, dtype=np.float64).tolist()
+    mu_x_dot, mu_y_dot, theta_dot, s1_dot, s2_dot = np.asarray(a_dot, dtype=np.float64).tolist()
+    c, s = math.cos(theta), math.sin(theta)
+    sxx, sxy, syy = rotated(c, s, s1, 0.0, s2)  # Sigma = R diag(s1, s2) R^T
+    rxx, rxy, ryy = rotated(c, s, s1_dot, theta_dot * (s1 - s2), s2_dot)  # Sigma_dot (sigma_dot)
     out = _lyapunov_entries(sxx, sxy, syy, rxx, rxy, rxy, ryy)
     if out is None:  # not finite, or magnitudes LAPACK would rescale: numpy's eigh
-        sig = np.array([[sxx, sxy], [sxy, syy]])
-        return np.array([mu_x_dot, mu_y_dot]), solve_symmetric_lyapunov(sig, sigma_dot(a, a_dot))
+        sig, rate = np.array([[sxx, sxy], [sxy, syy]]), np.array([[rxx, rxy], [rxy, ryy]])
+        return np.array([mu_x_dot, mu_y_dot]), solve_symmetric_lyapunov(sig, rate)
     return np.array([mu_x_dot, mu_y_dot]), np.array([[out[0], out[1]], [out[2], out[3]]])
 
 

@@ -51,7 +51,7 @@ class Broadcast:
 
     def to_bytes(self) -> bytes:
         """Encode in the fixed layout above."""
-        return _LAYOUT.pack(MAGIC, VERSION, 0, self.stamp, self.seq, *self.a, *self.a_dot)
+        return _LAYOUT.pack(MAGIC, VERSION, 0, self.stamp, self.seq, *self.a.tolist(), *self.a_dot.tolist())
 
     @classmethod
     def from_bytes(cls, data: bytes) -> Broadcast:
