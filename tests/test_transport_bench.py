@@ -35,6 +35,26 @@ def test_a_tiny_fanout_answers_every_tick_with_ordered_percentiles():
     assert out["round_trip_ms"]["p50"] >= out["publish_to_answer_ms"]["p50"]
 
 
+def test_the_launch_s_messages_without_its_work_answer_every_tick_after_pose_and_broadcast():
+    """The launch pattern: the world's poses (of the sizes given) and observation, the aerial process's
+    broadcast, each robot's command once it holds both; every tick answered by every robot, its latency
+    from the broadcast's put, so no larger than the round trip."""
+    cfg = FanoutConfig(
+        subscribers=3,
+        rate=50.0,
+        duration=1.0,
+        pattern="launch",
+        pose_bytes=(72, 200, 400),
+        observation_bytes=500,
+    )
+    out = json.loads(json.dumps(bare_fanout(cfg)))
+    assert out["pattern"] == "launch" and out["processes"] == 5 and out["ticks"] == 50
+    assert out["pose_bytes_mean"] == pytest.approx(224.0) and out["observation_bytes"] == 500
+    d = out["publish_to_answer_ms"]
+    assert d["samples"] == 3 * (out["ticks"] - out["late_ticks"]) and d["missed_ticks"] == out["late_ticks"]
+    assert 0 < d["p50"] <= d["p99"] <= d["max"] <= out["round_trip_ms"]["max"]
+
+
 def test_distribution_in_ms_and_empty():
     d = distribution(np.array([0.001, 0.002, 0.003, 0.010]), missed=3)
     assert d["p50"] == pytest.approx(2.5) and d["max"] == pytest.approx(10.0)
@@ -51,6 +71,8 @@ def test_distribution_in_ms_and_empty():
         ({"subscribers": 2, "processes": 3}, "processes"),
         ({"rate": 0.0}, "rate"),
         ({"duration": float("nan")}, "duration"),
+        ({"pattern": "mesh"}, "pattern"),
+        ({"subscribers": 2, "pose_bytes": (100,)}, "pose_bytes"),
     ],
 )
 def test_bad_shapes_name_the_field(kwargs, field):

@@ -262,6 +262,17 @@ def _bench_transport(robots: int, rate: float, duration: float, steps: int, json
         with console.status(f"skyherd launch --clock wall, {robots} robots, {rate:g} Hz, {duration:g} s"):
             sc = resolve_scenario("waypoints", robots=robots, duration=duration, rate=rate)
             hop = skyherd_hop(sc, Path(tmp) / "wall")
+        with console.status(f"bare Zenoh, the launch's messages: {robots} poses + observation -> broadcast"):
+            floor = bare_fanout(
+                FanoutConfig(
+                    subscribers=robots,
+                    rate=rate,
+                    duration=duration,
+                    pattern="launch",
+                    pose_bytes=tuple(b or 0 for b in hop["pose_bytes"]),
+                    observation_bytes=hop["observation_bytes"],
+                )
+            )
         lock = None
         if steps:
             with console.status(f"skyherd launch --clock sim, {robots} robots, {steps} steps"):
@@ -271,6 +282,7 @@ def _bench_transport(robots: int, rate: float, duration: float, steps: int, json
     rows = (
         ("bare Zenoh: publish -> answer sent", bare["publish_to_answer_ms"]),
         ("bare Zenoh: round trip", bare["round_trip_ms"]),
+        ("bare Zenoh, the launch's messages", floor["publish_to_answer_ms"]),
         ("skyherd: publish -> wheel command", hop["publish_to_command_ms"]),
     )
     table = Table(
@@ -291,6 +303,16 @@ def _bench_transport(robots: int, rate: float, duration: float, steps: int, json
         "skyherd / bare (publish -> answer sent): "
         + ", ".join(f"{k} {'-' if v is None else f'{v:.2f}x'}" for k, v in ratio.items())
     )
+    low = floor["publish_to_answer_ms"]
+    over_floor = {
+        k: (ours[k] / low[k] if ours[k] is not None and low[k] else None) for k in ("p50", "p90", "p99")
+    }
+    console.print(
+        f"skyherd / bare with the launch's messages (each robot: its pose, {floor['pose_bytes_mean']:.0f} B "
+        f"mean, and the broadcast in; its command and a {floor['twist_bytes']} B twist with a "
+        f"{floor['attachment_bytes']} B attachment out): "
+        + ", ".join(f"{k} {'-' if v is None else f'{v:.2f}x'}" for k, v in over_floor.items())
+    )
     if lock is not None:
         ph = lock["phases_ms"] or {}
         split = ", ".join(f"{k} {v:.2f}" for k, v in ph.items() if k != "step")
@@ -310,7 +332,15 @@ def _bench_transport(robots: int, rate: float, duration: float, steps: int, json
             "load_average_before": list(load0),
             "load_average_after": list(load1),
         }
-        out = {"meta": meta, "bare": bare, "skyherd": hop, "ratio": ratio, "lockstep": lock}
+        out = {
+            "meta": meta,
+            "bare": bare,
+            "skyherd": hop,
+            "ratio": ratio,
+            "bare_launch_messages": floor,
+            "ratio_to_launch_messages": over_floor,
+            "lockstep": lock,
+        }
         json_path.write_text(json.dumps(out, indent=2) + "\n")
         console.print(f"wrote {json_path}")
 

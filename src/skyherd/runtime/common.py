@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import gc
 import json
 import math
 import os
@@ -130,6 +131,11 @@ def run_node(node_class: Any, scenario: Any, options: Any, zcfg: Any, keys: Any)
     """Build a role's node with a stop flag on SIGTERM/SIGINT, run it, and always close it (ports, tokens)."""
     stop = StopFlag().install()
     node = node_class(scenario, options, zcfg, keys, stop)
+    # everything imported and built so far lives as long as the process: out of the collector's sight, a
+    # collection on a control period's path walks only what the periods allocate (not numpy's, scipy's,
+    # numba's objects), so it stays short
+    gc.collect()
+    gc.freeze()
     try:
         code: int = node.run()
         return code

@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from skyherd.errors import ConfigurationError, TransportError
 from skyherd.transport.broadcast import SIZE as BROADCAST_SIZE
-from skyherd.transport.messages import WHEELS_SIZE
+from skyherd.transport.messages import POSE_HEADER, WHEELS_SIZE
 from skyherd.transport.zenoh_bus import ZenohConfig, close_quietly, free_port, loopback, open_session
 
 KEY = "skyherd_bench"
@@ -75,8 +75,21 @@ class FanoutConfig:
     duration: float = 4.0
     """Seconds of timed broadcasts (after every subscriber has answered a warm-up)."""
     startup: float = 120.0
+    pattern: Literal["fanout", "launch"] = "fanout"
+    """``fanout``: one publisher's broadcast to every subscriber, one answer each. ``launch``: a launch's
+    messages without its work (``launch_pattern``)."""
+    pose_bytes: tuple[int, ...] = ()
+    """``launch``: each subscriber's pose payload, bytes [default: a pose with no neighbours]."""
+    observation_bytes: int = 0
+    """``launch``: the world's observation to the aerial process, bytes [default: a pose's header]."""
 
     def __post_init__(self) -> None:
+        if self.pattern not in ("fanout", "launch"):
+            raise ConfigurationError(f"pattern must be 'fanout' or 'launch', got {self.pattern!r}")
+        if self.pose_bytes and len(self.pose_bytes) != self.subscribers:
+            raise ConfigurationError(
+                f"pose_bytes needs one size per subscriber ({self.subscribers}), got {len(self.pose_bytes)}"
+            )
         if self.subscribers < 1:
             raise ConfigurationError(f"subscribers must be at least 1, got {self.subscribers}")
         if self.processes is not None and not 1 <= self.processes <= self.subscribers:
@@ -109,6 +122,8 @@ def _spawn(role: str, *args: str) -> subprocess.Popen[bytes]:
 
 def bare_fanout(cfg: FanoutConfig) -> dict[str, Any]:
     """Run the bare fan-out once; the two latency distributions, the missed ticks and the shape."""
+    if cfg.pattern == "launch":
+        return launch_pattern(cfg)
     pub_port, col_port = free_port(), free_port()
     session = open_session(ZenohConfig(listen=(loopback(col_port),)))
     answers: list[tuple[int, int, float, float, float]] = []
@@ -174,12 +189,118 @@ def bare_fanout(cfg: FanoutConfig) -> dict[str, Any]:
                 p.wait()
         close_quietly(sub, stats_sub, ctl)
         close_quietly(session)
+    late = int(pub_stats.get("late_ticks", 0))
+    return _result(cfg, answers, late)
+
+
+ATTACHMENT_BYTES = 33
+"""An rmw_zenoh sample's attachment (``transport.rmw_zenoh.attachment``): seq, source time, GID."""
+TWIST_BYTES = 84
+"""A robot's ``TwistStamped`` CDR payload (``transport.cdr.encode_cmd_vel`` with a frame like
+``robot_12/base_link``)."""
+
+
+def launch_pattern(cfg: FanoutConfig) -> dict[str, Any]:
+    """A launch's messages with none of its work, in a launch's processes: the floor of its hop here.
+
+    This process plays the world, one ``aerial`` process the aerial robot, one process per subscriber a
+    ground robot. Every tick the world puts each robot's pose (``cfg.pose_bytes``) and then the observation
+    (``cfg.observation_bytes``) to the aerial process, which answers it at once with the broadcast (104
+    bytes). A robot that holds both the tick's pose and its broadcast puts its wheel command (96 bytes) to
+    the world and a ``TwistStamped``-size payload with an rmw_zenoh attachment (nobody subscribes to it, as
+    in a launch without ROS tools). No decoding, no law: Zenoh and the Python callbacks only. The latency
+    is the launch's: broadcast put -> wheel command put.
+    """
+    n = cfg.subscribers
+    pose_sizes = cfg.pose_bytes or (POSE_HEADER,) * n
+    obs_size = max(cfg.observation_bytes, POSE_HEADER)
+    world_port, aerial_port = free_port(), free_port()
+    session = open_session(ZenohConfig(listen=(loopback(world_port),)))
+    answers: list[tuple[int, int, float, float, float]] = []
+    warm: set[int] = set()
+
+    def on_answer(sample: Any) -> None:
+        now = time.monotonic()
+        seq, sub, t_pub, t_sent = _ANSWER.unpack_from(sample.payload.to_bytes())
+        if seq == WARM:
+            warm.add(sub)
+        else:
+            answers.append((seq, sub, t_pub, t_sent, now))
+
+    sub = session.declare_subscriber(f"{KEY}/answer/*", on_answer)
+    poses = [session.declare_publisher(f"{KEY}/pose/{i}") for i in range(n)]
+    obs = session.declare_publisher(f"{KEY}/obs")
+    ctl = session.declare_publisher(f"{KEY}/control")
+    pads = [bytes(max(size - _TICK.size, 0)) for size in pose_sizes]
+    obs_pad = bytes(max(obs_size - _TICK.size, 0))
+
+    def tick(k: int) -> None:
+        for pub, pad in zip(poses, pads, strict=True):
+            pub.put(_TICK.pack(k, time.monotonic()) + pad)
+        obs.put(_TICK.pack(k, time.monotonic()) + obs_pad)
+
+    procs: list[subprocess.Popen[bytes]] = []
+    late = 0
+    try:
+        procs.append(_spawn("aerial", str(aerial_port), str(world_port)))
+        for chunk in np.array_split(np.arange(n), cfg.workers):
+            ids = ",".join(map(str, chunk))
+            procs.append(_spawn("worker", str(aerial_port), str(world_port), ids, "launch"))
+        end = time.monotonic() + cfg.startup
+        while len(warm) < n:
+            if time.monotonic() > end:
+                raise TransportError(
+                    f"bare launch pattern: {len(warm)} of {n} robots answered within {cfg.startup:g} s"
+                )
+            if any(p.poll() is not None for p in procs):
+                bad = next(p for p in procs if p.poll() is not None)
+                tail = bad.stderr.read().decode(errors="replace")[-400:] if bad.stderr else ""
+                raise TransportError(f"bare launch pattern: a bench process ended early: {tail}")
+            tick(WARM)
+            time.sleep(0.02)
+        time.sleep(0.1)  # the last warm answers
+        period = 1.0 / cfg.rate
+        origin = time.monotonic() + period
+        for k in range(cfg.ticks):
+            delay = origin + k * period - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -period:
+                late += 1
+                continue
+            tick(k)
+        time.sleep(min(0.5, 10 / cfg.rate))  # the last answers
+    finally:
+        try:
+            ctl.put(b"stop")
+        except Exception:  # noqa: BLE001 - best effort on the way out
+            pass
+        for p in procs:
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        close_quietly(sub, ctl, obs, *poses)
+        close_quietly(session)
+    return _result(cfg, answers, late) | {
+        "pose_bytes_mean": float(np.mean(pose_sizes)),
+        "observation_bytes": obs_size,
+        "twist_bytes": TWIST_BYTES,
+        "attachment_bytes": ATTACHMENT_BYTES,
+    }
+
+
+def _result(
+    cfg: FanoutConfig, answers: list[tuple[int, int, float, float, float]], late: int
+) -> dict[str, Any]:
+    """The distributions of a bare run's answers; a tick is missed when late or not answered by all."""
     got = np.array([a[1:] for a in answers], dtype=float).reshape(-1, 4)
     seqs = np.array([a[0] for a in answers], dtype=np.int64)
     complete = np.bincount(seqs, minlength=cfg.ticks)[: cfg.ticks] if seqs.size else np.zeros(cfg.ticks)
-    late = int(pub_stats.get("late_ticks", 0))
     missed = late + int(np.count_nonzero(complete < cfg.subscribers))
     return {
+        "pattern": cfg.pattern,
         "subscribers": cfg.subscribers,
         "processes": cfg.workers + 2,
         "worker_processes": cfg.workers,
@@ -258,6 +379,74 @@ def _run_worker(pub_port: int, col_port: int, ids: list[int]) -> None:
     close_quietly(session)
 
 
+def _run_aerial(aerial_port: int, world_port: int) -> None:
+    """The launch pattern's aerial robot: each observation answered at once by a stamped broadcast."""
+    session = _peer(aerial_port, world_port, aerial_port)
+    stop = threading.Event()
+    ctl = session.declare_subscriber(
+        f"{KEY}/control", lambda s: stop.set() if s.payload.to_bytes() == b"stop" else None
+    )
+    pub = session.declare_publisher(f"{KEY}/broadcast")
+    pad = bytes(BROADCAST_SIZE - _TICK.size)
+
+    def on_observation(sample: Any) -> None:
+        seq, _ = _TICK.unpack_from(sample.payload.to_bytes())
+        pub.put(_TICK.pack(seq, time.monotonic()) + pad)
+
+    sub = session.declare_subscriber(f"{KEY}/obs", on_observation)
+    stop.wait(600)
+    close_quietly(ctl, sub, pub)
+    close_quietly(session)
+
+
+def _run_robots(aerial_port: int, world_port: int, ids: list[int]) -> None:
+    """The launch pattern's ground robots: each answers a tick once it holds the tick's pose and broadcast
+    (whichever comes second), with its wheel command and a twist with an attachment."""
+    session = _peer(aerial_port, world_port, None)
+    stop = threading.Event()
+    ctl = session.declare_subscriber(
+        f"{KEY}/control", lambda s: stop.set() if s.payload.to_bytes() == b"stop" else None
+    )
+    pad = bytes(WHEELS_SIZE - _ANSWER.size)
+    twist, att = bytes(TWIST_BYTES), bytes(ATTACHMENT_BYTES)
+    handles: list[Any] = []
+
+    def robot(i: int, pub: Any, ros: Any) -> tuple[Callable[[Any], None], Callable[[Any], None]]:
+        lock = threading.Lock()
+        held = {"pose": -2, "bcast": -2, "t_pub": 0.0, "done": -2}
+
+        def answer() -> None:  # caller holds the lock
+            seq = held["pose"]
+            if seq == held["bcast"] and (seq != held["done"] or seq == WARM):
+                held["done"] = seq
+                pub.put(_ANSWER.pack(seq, i, held["t_pub"], time.monotonic()) + pad)
+                ros.put(twist, attachment=att)
+
+        def on_pose(sample: Any) -> None:
+            seq, _ = _TICK.unpack_from(sample.payload.to_bytes())
+            with lock:
+                held["pose"] = seq
+                answer()
+
+        def on_broadcast(sample: Any) -> None:
+            seq, t_pub = _TICK.unpack_from(sample.payload.to_bytes())
+            with lock:
+                held["bcast"], held["t_pub"] = seq, t_pub
+                answer()
+
+        return on_pose, on_broadcast
+
+    for i in ids:
+        pub = session.declare_publisher(f"{KEY}/answer/{i}")
+        ros = session.declare_publisher(f"{KEY}/twist/{i}")
+        on_pose, on_broadcast = robot(i, pub, ros)
+        handles += [pub, ros, session.declare_subscriber(f"{KEY}/pose/{i}", on_pose)]
+        handles.append(session.declare_subscriber(f"{KEY}/broadcast", on_broadcast))
+    stop.wait(600)
+    close_quietly(ctl, *handles)
+    close_quietly(session)
+
+
 def percentiles_of_launch(latency_s: NDArray[np.float64], deadline_misses: int | None) -> dict[str, Any]:
     """The launch's latency series (seconds) as the bench's distribution."""
     return distribution(latency_s, int(deadline_misses or 0))
@@ -287,7 +476,21 @@ def skyherd_hop(scenario: Any, out: Path, startup: float = 180.0) -> dict[str, A
         "steps": result.summary["steps"],
         "publish_to_command_ms": percentiles_of_launch(latency, rt.get("deadline_misses")),
         "step_wall_ms": rt.get("step_wall_ms"),
+        **message_sizes(out / "runtime", scenario.robots),
     }
+
+
+def message_sizes(runtime: Path, robots: int) -> dict[str, Any]:
+    """The mean payload of each robot's poses and of the aerial robot's observations, as received in a
+    launch (its processes' stats files): what the launch pattern sends (``pose_bytes``, ``observation_bytes``)."""
+
+    def mean(stats: Path, kind: str) -> int:
+        d = json.loads(stats.read_text())
+        count = d.get("received", {}).get(kind, 0)
+        return round(d.get("payload_bytes", {}).get(kind, 0) / count) if count else 0
+
+    poses = [mean(runtime / f"robot{i}.stats.json", "pose") for i in range(robots)]
+    return {"pose_bytes": poses, "observation_bytes": mean(runtime / "aerial.stats.json", "observation")}
 
 
 def lockstep_cost(scenario: Any, out: Path, startup: float = 180.0) -> dict[str, Any]:
@@ -307,8 +510,12 @@ def main(argv: list[str]) -> int:
     role, *args = argv
     if role == "publisher":
         _run_publisher(int(args[0]), int(args[1]), float(args[2]), int(args[3]))
+    elif role == "worker" and args[3:] == ["launch"]:
+        _run_robots(int(args[0]), int(args[1]), [int(i) for i in args[2].split(",")])
     elif role == "worker":
         _run_worker(int(args[0]), int(args[1]), [int(i) for i in args[2].split(",")])
+    elif role == "aerial":
+        _run_aerial(int(args[0]), int(args[1]))
     else:
         raise SystemExit(f"unknown role {role!r}")
     return 0
