@@ -482,7 +482,8 @@ def skyherd_hop(scenario: Any, out: Path, startup: float = 180.0) -> dict[str, A
 
 def message_sizes(runtime: Path, robots: int) -> dict[str, Any]:
     """The mean payload of each robot's poses and of the aerial robot's observations, as received in a
-    launch (its processes' stats files): what the launch pattern sends (``pose_bytes``, ``observation_bytes``)."""
+    launch (its processes' stats files): what the launch pattern sends (``pose_bytes``,
+    ``observation_bytes``)."""
 
     def mean(stats: Path, kind: str) -> int:
         d = json.loads(stats.read_text())
