@@ -120,6 +120,59 @@ def _spawn(role: str, *args: str) -> subprocess.Popen[bytes]:
     )
 
 
+def _await_warm(
+    warm: set[int],
+    n: int,
+    procs: list[subprocess.Popen[bytes]],
+    startup: float,
+    what: str,
+    poke: Callable[[], None],
+) -> None:
+    """Wait until all n subscribers have answered a warm-up (``poke``, every 20 ms, sends one if this
+    process is the one that sends them); a bench process that ends, or ``startup`` s passing, fails."""
+    end = time.monotonic() + startup
+    while len(warm) < n:
+        if time.monotonic() > end:
+            raise TransportError(f"{what}: {len(warm)} of {n} subscribers answered within {startup:g} s")
+        if any(p.poll() is not None for p in procs):
+            bad = next(p for p in procs if p.poll() is not None)
+            tail = bad.stderr.read().decode(errors="replace")[-400:] if bad.stderr else ""
+            raise TransportError(f"{what}: a bench process ended early: {tail}")
+        poke()
+        time.sleep(0.02)
+
+
+def _stop_all(ctl: Any, procs: list[subprocess.Popen[bytes]]) -> None:
+    """Tell every bench process to stop and wait for each (killed after 10 s)."""
+    try:
+        ctl.put(b"stop")
+    except Exception:  # noqa: BLE001 - best effort on the way out
+        pass
+    for p in procs:
+        try:
+            p.wait(10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def _every_period(rate: float, ticks: int, send: Callable[[int], None]) -> int:
+    """``send(k)`` for k = 0 .. ticks - 1 at ``rate`` Hz; a tick more than one period late is skipped and
+    counted (as the wall clock's world counts its deadline misses). Returns how many were skipped."""
+    period = 1.0 / rate
+    origin = time.monotonic() + period
+    late = 0
+    for k in range(ticks):
+        delay = origin + k * period - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        elif delay < -period:
+            late += 1
+            continue
+        send(k)
+    return late
+
+
 def bare_fanout(cfg: FanoutConfig) -> dict[str, Any]:
     """Run the bare fan-out once; the two latency distributions, the missed ticks and the shape."""
     if cfg.pattern == "launch":
@@ -160,33 +213,13 @@ def bare_fanout(cfg: FanoutConfig) -> dict[str, Any]:
         ids = np.array_split(np.arange(cfg.subscribers), cfg.workers)
         for chunk in ids:
             procs.append(_spawn("worker", str(pub_port), str(col_port), ",".join(map(str, chunk))))
-        end = time.monotonic() + cfg.startup
-        while len(warm) < cfg.subscribers:
-            if time.monotonic() > end:
-                raise TransportError(
-                    f"bare fan-out: {len(warm)} of {cfg.subscribers} subscribers answered within "
-                    f"{cfg.startup:g} s"
-                )
-            if any(p.poll() is not None for p in procs):
-                bad = next(p for p in procs if p.poll() is not None)
-                tail = bad.stderr.read().decode(errors="replace")[-400:] if bad.stderr else ""
-                raise TransportError(f"bare fan-out: a bench process ended early: {tail}")
-            time.sleep(0.02)
+        _await_warm(warm, cfg.subscribers, procs, cfg.startup, "bare fan-out", lambda: None)
         ctl.put(b"go")
         if not done.wait(cfg.duration * 3 + 30):
             raise TransportError("bare fan-out: the publisher did not finish")
         time.sleep(min(0.5, 10 / cfg.rate))  # the last answers
     finally:
-        try:
-            ctl.put(b"stop")
-        except Exception:  # noqa: BLE001 - best effort on the way out
-            pass
-        for p in procs:
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        _stop_all(ctl, procs)
         close_quietly(sub, stats_sub, ctl)
         close_quietly(session)
     late = int(pub_stats.get("late_ticks", 0))
@@ -246,41 +279,12 @@ def launch_pattern(cfg: FanoutConfig) -> dict[str, Any]:
         for chunk in np.array_split(np.arange(n), cfg.workers):
             ids = ",".join(map(str, chunk))
             procs.append(_spawn("worker", str(aerial_port), str(world_port), ids, "launch"))
-        end = time.monotonic() + cfg.startup
-        while len(warm) < n:
-            if time.monotonic() > end:
-                raise TransportError(
-                    f"bare launch pattern: {len(warm)} of {n} robots answered within {cfg.startup:g} s"
-                )
-            if any(p.poll() is not None for p in procs):
-                bad = next(p for p in procs if p.poll() is not None)
-                tail = bad.stderr.read().decode(errors="replace")[-400:] if bad.stderr else ""
-                raise TransportError(f"bare launch pattern: a bench process ended early: {tail}")
-            tick(WARM)
-            time.sleep(0.02)
+        _await_warm(warm, n, procs, cfg.startup, "bare launch pattern", lambda: tick(WARM))
         time.sleep(0.1)  # the last warm answers
-        period = 1.0 / cfg.rate
-        origin = time.monotonic() + period
-        for k in range(cfg.ticks):
-            delay = origin + k * period - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -period:
-                late += 1
-                continue
-            tick(k)
+        late = _every_period(cfg.rate, cfg.ticks, tick)
         time.sleep(min(0.5, 10 / cfg.rate))  # the last answers
     finally:
-        try:
-            ctl.put(b"stop")
-        except Exception:  # noqa: BLE001 - best effort on the way out
-            pass
-        for p in procs:
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        _stop_all(ctl, procs)
         close_quietly(sub, ctl, obs, *poses)
         close_quietly(session)
     return _result(cfg, answers, late) | {
@@ -337,17 +341,7 @@ def _run_publisher(pub_port: int, col_port: int, rate: float, ticks: int) -> Non
         if stop.is_set():
             return
         pub.put(_TICK.pack(WARM, time.monotonic()) + pad)
-    period = 1.0 / rate
-    origin = time.monotonic() + period
-    late = 0
-    for k in range(ticks):
-        delay = origin + k * period - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
-        elif delay < -period:
-            late += 1
-            continue
-        pub.put(_TICK.pack(k, time.monotonic()) + pad)
+    late = _every_period(rate, ticks, lambda k: pub.put(_TICK.pack(k, time.monotonic()) + pad))
     session.put(f"{KEY}/publisher/done", json.dumps({"late_ticks": late}).encode())
     stop.wait(30)
     close_quietly(ctl, pub)
