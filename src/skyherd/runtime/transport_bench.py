@@ -120,6 +120,21 @@ def _spawn(role: str, *args: str) -> subprocess.Popen[bytes]:
     )
 
 
+def _collector(answers: list[tuple[int, int, float, float, float]], warm: set[int]) -> Callable[[Any], None]:
+    """The callback of the answers' subscriber: a warm-up answer marks its subscriber warm; a timed one is
+    kept with the time it arrived (seq, subscriber, publish time, answer-sent time, received time)."""
+
+    def on_answer(sample: Any) -> None:
+        now = time.monotonic()
+        seq, sub, t_pub, t_sent = _ANSWER.unpack_from(sample.payload.to_bytes())
+        if seq == WARM:
+            warm.add(sub)
+        else:
+            answers.append((seq, sub, t_pub, t_sent, now))
+
+    return on_answer
+
+
 def _await_warm(
     warm: set[int],
     n: int,
@@ -184,19 +199,11 @@ def bare_fanout(cfg: FanoutConfig) -> dict[str, Any]:
     done = threading.Event()
     pub_stats: dict[str, Any] = {}
 
-    def on_answer(sample: Any) -> None:
-        now = time.monotonic()
-        seq, sub, t_pub, t_sent = _ANSWER.unpack_from(sample.payload.to_bytes())
-        if seq == WARM:
-            warm.add(sub)
-        else:
-            answers.append((seq, sub, t_pub, t_sent, now))
-
     def on_pub_done(sample: Any) -> None:
         pub_stats.update(json.loads(sample.payload.to_bytes()))
         done.set()
 
-    sub = session.declare_subscriber(f"{KEY}/answer/*", on_answer)
+    sub = session.declare_subscriber(f"{KEY}/answer/*", _collector(answers, warm))
     stats_sub = session.declare_subscriber(f"{KEY}/publisher/done", on_pub_done)
     ctl = session.declare_publisher(f"{KEY}/control")
     procs: list[subprocess.Popen[bytes]] = []
@@ -252,15 +259,7 @@ def launch_pattern(cfg: FanoutConfig) -> dict[str, Any]:
     answers: list[tuple[int, int, float, float, float]] = []
     warm: set[int] = set()
 
-    def on_answer(sample: Any) -> None:
-        now = time.monotonic()
-        seq, sub, t_pub, t_sent = _ANSWER.unpack_from(sample.payload.to_bytes())
-        if seq == WARM:
-            warm.add(sub)
-        else:
-            answers.append((seq, sub, t_pub, t_sent, now))
-
-    sub = session.declare_subscriber(f"{KEY}/answer/*", on_answer)
+    sub = session.declare_subscriber(f"{KEY}/answer/*", _collector(answers, warm))
     poses = [session.declare_publisher(f"{KEY}/pose/{i}") for i in range(n)]
     obs = session.declare_publisher(f"{KEY}/obs")
     ctl = session.declare_publisher(f"{KEY}/control")
