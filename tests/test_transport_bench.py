@@ -37,8 +37,9 @@ def test_a_tiny_fanout_answers_every_tick_with_ordered_percentiles():
 
 def test_the_launch_s_messages_without_its_work_answer_every_tick_after_pose_and_broadcast():
     """The launch pattern: the world's poses (of the sizes given) and observation, the aerial process's
-    broadcast, each robot's command once it holds both; every tick answered by every robot, its latency
-    from the broadcast's put, so no larger than the round trip."""
+    broadcast, each robot's command once it holds both; its latency from the broadcast's put, so no
+    larger than the round trip. A robot answers the newest pair it holds, as a launched robot does: a pose
+    of the next tick that overtakes the broadcast skips a tick, and the tick counts as missed."""
     cfg = FanoutConfig(
         subscribers=3,
         rate=50.0,
@@ -51,7 +52,9 @@ def test_the_launch_s_messages_without_its_work_answer_every_tick_after_pose_and
     assert out["pattern"] == "launch" and out["processes"] == 5 and out["ticks"] == 50
     assert out["pose_bytes_mean"] == pytest.approx(224.0) and out["observation_bytes"] == 500
     d = out["publish_to_answer_ms"]
-    assert d["samples"] == 3 * (out["ticks"] - out["late_ticks"]) and d["missed_ticks"] == out["late_ticks"]
+    answered_by_all = out["ticks"] - d["missed_ticks"]
+    assert 3 * answered_by_all <= d["samples"] <= 3 * (out["ticks"] - out["late_ticks"])
+    assert d["missed_ticks"] >= out["late_ticks"] and answered_by_all >= 0.8 * out["ticks"]
     assert 0 < d["p50"] <= d["p99"] <= d["max"] <= out["round_trip_ms"]["max"]
 
 
