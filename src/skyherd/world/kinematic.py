@@ -1,4 +1,4 @@
-"""A fixed-step kinematic world of differential-drive robots, vectorised over the whole team.
+"""A fixed-step kinematic world of differential-drive robots, the whole team stepped in one call.
 
 Each robot's axle centre moves by the exact unicycle solution for wheel speeds held over the step (an
 arc of a circle), so the only error of a step is that the commands are held constant over it. The state
@@ -18,6 +18,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from skyherd.errors import ConfigurationError
+from skyherd.model.diffdrive import DiffDrive
+from skyherd.world.state import PlanarState
+
 try:
     import numba
 
@@ -27,10 +31,6 @@ except ImportError:  # pragma: no cover - numba is a dependency
     def _jit(f: Any) -> Any:
         return f
 
-
-from skyherd.errors import ConfigurationError
-from skyherd.model.diffdrive import DiffDrive
-from skyherd.world.state import PlanarState
 
 Array = NDArray[np.float64]
 
