@@ -324,16 +324,26 @@ def test_near_pairs_are_the_k_d_tree_s_pairs_below_and_above_the_small_team_size
     assert len(got) == len(want)
 
 
-@settings(max_examples=60, deadline=None)
-@given(seed=seeds, k=st.integers(0, 12))
-def test_a_robot_s_own_view_gives_its_avoidance_and_its_danger(seed: int, k: int) -> None:
-    """SensedNeighbours (what robot_step reads) gives robot_avoidance's u^ and in_danger's flag, the latter
-    now from the rule's own pair test."""
+def test_a_robot_s_own_view_gives_its_avoidance_and_its_danger() -> None:
+    """SensedNeighbours (what robot_step reads) gives, by the one compiled call on the robot's own view,
+    the team rule's u^ for the robot first in that view, to the bit (the rule through avoidance_from_pairs
+    on the view's near pairs, compiled and in numpy), and in_danger's flag. Neighbours beyond the sensing
+    radius are ignored."""
     from skyherd.ground.avoidance import SensedNeighbours
 
-    rng = np.random.default_rng(seed)
-    q = rng.normal(size=2)
-    nb = q + rng.uniform(-1.2, 1.2, size=(k, 2))
-    u_hat, danger = SensedNeighbours(q, nb).avoidance(CFG)
-    np.testing.assert_array_equal(u_hat, robot_avoidance(q, nb, CFG))
-    assert bool(danger) == in_danger(q, nb, CFG)
+    acted = 0
+    for seed in range(400):
+        rng = np.random.default_rng(seed)
+        k = int(rng.integers(0, 41))  # views of 1 to 41 robots: both sides of SMALL_TEAM
+        q = rng.normal(size=2)
+        nb = q + rng.uniform(-1.2, 1.2, size=(k, 2)) * rng.choice([0.5, 1.0, 3.0])
+        u_hat, danger = SensedNeighbours(q, nb).avoidance(CFG)
+        seen = nb[((nb - q) ** 2).sum(axis=1) <= CFG.radius**2]
+        view = np.vstack([q, seen])
+        for jit in (True, False):
+            want = avoidance_from_pairs(view, near_pairs(view, CFG), CFG, exact=True, jit=jit).u_hat[0]
+            np.testing.assert_array_equal(u_hat, want)
+        np.testing.assert_array_equal(robot_avoidance(q, nb, CFG), u_hat)
+        assert bool(danger) == in_danger(q, nb, CFG)
+        acted += bool(np.any(u_hat != 0))
+    assert acted >= 20  # the triads act on enough of the views for the comparison to mean something

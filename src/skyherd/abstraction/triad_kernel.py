@@ -9,7 +9,8 @@ the pairs), so the result is bit for bit that of ``nullspace._avoidance_numpy``:
 ``tests/test_avoidance_speed.py`` checks both against results recorded from the rule before this module.
 
 Three kernels, one per phase, so that their times can be reported apart (``skyherd bench --avoidance``):
-``select_pairs`` (rules 1-2), ``find_thirds`` (rule 3), ``triad_lambdas`` (rules 4-6 and the sum of u^).
+``select_pairs`` (rules 1-2), ``find_thirds`` (rule 3), ``triad_lambdas`` (rules 4-6 and the sum of u^);
+``own_view`` runs the three for one robot's own view in one call (what a robot process decides on).
 The world uses three more, under the same rules: ``filter_pairs`` and ``max_moved2`` (the neighbour
 sensor's exact test and its Verlet list's staleness test) and ``turn_bound`` with ``arc_step`` (the
 kinematic world's step, bit for bit that of ``KinematicWorld.step_numpy``; ``tests/test_ground.py``).
@@ -65,6 +66,9 @@ def _compile() -> dict[str, Callable[..., Any]] | None:
         pairs, dx, dy, d2, mx, my, near, _danger, act = select_pairs(x, y, cand, 0.25, 0.2025)
         ak, ok, _done = find_thirds(x, y, pairs, dx, dy, mx, my, near, act, 1.0, 0.2704, 100)
         triad_lambdas(x, y, pairs, dx, dy, d2, act, ak, ok, 0.8, 0.5, 0.1)
+        own_view(
+            0.0, 0.0, np.array([[0.43, 0.0], [0.9, 0.3]]), 9.0, 0.25, 0.2025, 1.0, 0.2704, 0.8, 0.5, 0.1, 32
+        )
     except Exception as exc:  # noqa: BLE001 - any compiler failure means: use numpy
         _STATE["reason"] = f"numba could not compile the triad kernels ({type(exc).__name__}: {exc})"
         return None
@@ -74,6 +78,7 @@ def _compile() -> dict[str, Callable[..., Any]] | None:
         "select_pairs": select_pairs,
         "find_thirds": find_thirds,
         "triad_lambdas": triad_lambdas,
+        "own_view": own_view,
     }
 
 
@@ -429,3 +434,57 @@ def triad_lambdas(
             u[k, 1] += lt * w[t, 5]
             c += 1
     return u, tri, out
+
+
+@_jit
+def own_view(
+    qx: float,
+    qy: float,
+    nb: Array,
+    radius2: float,
+    reach2: float,
+    dang2: float,
+    rho: float,
+    clear: float,
+    coef: float,
+    big: float,
+    cap: float,
+    most: int,
+) -> tuple[float, float, bool, bool]:
+    """One robot's rule on its own view, in one call: (u^_x, u^_y, in danger, done) of the robot at
+    (qx, qy) with the neighbours ``nb`` (K, 2) within ``radius2`` (squared) of it.
+
+    The view is the robot first, then its neighbours in their order (``ground.avoidance._view``); its
+    candidate pairs are every pair i < j in ``np.triu_indices`` order (``nullspace.near_pairs`` up to
+    ``SMALL_TEAM`` robots); then the three phases of ``_avoidance_jit``, the same kernels on the same
+    inputs, so the same result to the bit. done is False, and nothing computed, when the view holds more
+    than ``most`` robots (``near_pairs`` would search them with a k-d tree, in another order) or the third
+    search declined (``find_thirds``): the caller then runs ``nullspace.avoidance_from_pairs``."""
+    k = nb.shape[0]
+    x = np.empty(k + 1)
+    y = np.empty(k + 1)
+    x[0], y[0] = qx, qy
+    n = 1
+    for r in range(k):
+        ex = nb[r, 0] - qx
+        ey = nb[r, 1] - qy
+        if ex * ex + ey * ey <= radius2:
+            x[n], y[n] = nb[r, 0], nb[r, 1]
+            n += 1
+    if n < 2:
+        return 0.0, 0.0, False, True
+    if n > most:
+        return 0.0, 0.0, False, False
+    x, y = x[:n], y[:n]
+    cand = np.empty((n * (n - 1) // 2, 2), np.int64)
+    e = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            cand[e, 0], cand[e, 1] = i, j
+            e += 1
+    pairs, dx, dy, d2, mx, my, near, danger, act = select_pairs(x, y, cand, reach2, dang2)
+    ak, ok, done = find_thirds(x, y, pairs, dx, dy, mx, my, near, act, rho, clear, 8 * n + 65536)
+    if not done:
+        return 0.0, 0.0, False, False
+    u, _tri, _lam = triad_lambdas(x, y, pairs, dx, dy, d2, act, ak, ok, coef, big, cap)
+    return u[0, 0], u[0, 1], danger[0], True

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from skyherd.abstraction.nullspace import AvoidanceConfig, avoidance_from_pairs, near_pairs
+from skyherd.abstraction import triad_kernel
+from skyherd.abstraction.nullspace import SMALL_TEAM, AvoidanceConfig, avoidance_from_pairs, near_pairs
 
 Array = NDArray[np.float64]
 
@@ -30,7 +31,32 @@ def _view(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConfig) -> Arr
 
 
 def _own_rule(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConfig) -> tuple[Array, bool]:
-    """(u^_i, in danger) of the robot first in its own view, by the team rule run on that view."""
+    """(u^_i, in danger) of the robot first in its own view, by the team rule run on that view: for a view
+    of up to ``SMALL_TEAM`` robots in one compiled call (``triad_kernel.own_view``, the same kernels on the
+    same pairs in the same order), else through ``avoidance_from_pairs``."""
+    kern = triad_kernel.kernels() if config.method == "triads" else None
+    if kern is not None:
+        qx, qy = np.asarray(q_i, dtype=float).reshape(2).tolist()
+        nb = np.ascontiguousarray(neighbours, dtype=float).reshape(-1, 2)
+        reach2, dang2 = float(config.reach * config.reach), float(config.danger * config.danger)
+        clear = float((config.reach + config.third_clearance) ** 2)
+        coef = float(config.alpha * (2 * config.epsilon / config.reach))
+        ux, uy, danger, done = kern["own_view"](
+            qx,
+            qy,
+            nb,
+            float(config.radius**2),
+            reach2,
+            dang2,
+            float(config.rho),
+            clear,
+            coef,
+            float(config.reach),
+            float(config.speed_cap),
+            SMALL_TEAM,
+        )
+        if done:
+            return np.array([ux, uy]), bool(danger)
     view = _view(q_i, neighbours, config)
     if view.shape[0] < 2:
         return np.zeros(2), False
