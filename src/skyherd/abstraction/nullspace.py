@@ -135,6 +135,25 @@ class AvoidanceConfig:
         """The sensing radius in use."""
         return self.required_sensing_radius if self.sensing_radius is None else self.sensing_radius
 
+    def kernel_numbers(self) -> tuple[float, float, float, float, float, float, float]:
+        """(R^2, D^2, rho, (R + third clearance)^2, alpha 2 eps / R, R, speed cap): the compiled rule's
+        numbers (``triad_kernel``), formed as ``_avoidance_jit`` forms them; kept once per config."""
+        return _kernel_numbers(self)
+
+
+@functools.cache
+def _kernel_numbers(config: AvoidanceConfig) -> tuple[float, float, float, float, float, float, float]:
+    eps2, big = 2 * config.epsilon, config.reach
+    return (
+        float(big * big),
+        float(config.danger * config.danger),
+        float(config.rho),
+        float((big + config.third_clearance) ** 2),
+        float(config.alpha * (eps2 / big)),
+        float(big),
+        float(config.speed_cap),
+    )
+
 
 @dataclass(frozen=True)
 class AvoidanceResult:
@@ -251,19 +270,16 @@ def _avoidance_jit(
     n = q.shape[0]
     x, y = np.ascontiguousarray(q[:, 0]), np.ascontiguousarray(q[:, 1])
     cand = np.ascontiguousarray(np.asarray(pairs, dtype=np.int64).reshape(-1, 2))
-    reach2 = np.inf if exact else float(config.reach * config.reach)
-    dang2 = float(config.danger * config.danger)
+    reach2, dang2, rho, clear, coef, big, cap = config.kernel_numbers()
+    if exact:
+        reach2 = np.inf
     near_ij, dx, dy, d2, mx, my, near, danger, act = kern["select_pairs"](x, y, cand, reach2, dang2)
     t1, c1 = time.perf_counter(), time.process_time()
-    clear = float((config.reach + config.third_clearance) ** 2)
-    rho = float(config.rho)
     ak, ok, done = kern["find_thirds"](x, y, near_ij, dx, dy, mx, my, near, act, rho, clear, 8 * n + 65536)
     if not done:
         ak, ok = _thirds_numpy(x, y, near_ij, dx, dy, mx, my, near, act, rho, clear)
     t2, c2 = time.perf_counter(), time.process_time()
-    eps2, big = 2 * config.epsilon, config.reach
-    coef, cap = float(config.alpha * (eps2 / big)), float(config.speed_cap)
-    u_hat, triads, lam = kern["triad_lambdas"](x, y, near_ij, dx, dy, d2, act, ak, ok, coef, float(big), cap)
+    u_hat, triads, lam = kern["triad_lambdas"](x, y, near_ij, dx, dy, d2, act, ak, ok, coef, big, cap)
     t3, c3 = time.perf_counter(), time.process_time()
     seconds = {"select": t1 - t0, "third": t2 - t1, "lambda": t3 - t2}
     seconds |= {"select_cpu": c1 - c0, "third_cpu": c2 - c1, "lambda_cpu": c3 - c2}

@@ -9,6 +9,7 @@ agree robot by robot.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +31,12 @@ def _view(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConfig) -> Arr
     return np.concatenate([q, nb])
 
 
+@functools.cache
+def _radius2(config: AvoidanceConfig) -> float:
+    """The squared sensing radius, as ``_view`` forms it."""
+    return float(config.radius**2)
+
+
 def _own_rule(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConfig) -> tuple[Array, bool]:
     """(u^_i, in danger) of the robot first in its own view, by the team rule run on that view: for a view
     of up to ``SMALL_TEAM`` robots in one compiled call (``triad_kernel.own_view``, the same kernels on the
@@ -38,23 +45,8 @@ def _own_rule(q_i: ArrayLike, neighbours: ArrayLike, config: AvoidanceConfig) ->
     if kern is not None:
         qx, qy = np.asarray(q_i, dtype=float).reshape(2).tolist()
         nb = np.ascontiguousarray(neighbours, dtype=float).reshape(-1, 2)
-        reach2, dang2 = float(config.reach * config.reach), float(config.danger * config.danger)
-        clear = float((config.reach + config.third_clearance) ** 2)
-        coef = float(config.alpha * (2 * config.epsilon / config.reach))
-        ux, uy, danger, done = kern["own_view"](
-            qx,
-            qy,
-            nb,
-            float(config.radius**2),
-            reach2,
-            dang2,
-            float(config.rho),
-            clear,
-            coef,
-            float(config.reach),
-            float(config.speed_cap),
-            SMALL_TEAM,
-        )
+        radius2 = _radius2(config)
+        ux, uy, danger, done = kern["own_view"](qx, qy, nb, radius2, *config.kernel_numbers(), SMALL_TEAM)
         if done:
             return np.array([ux, uy]), bool(danger)
     view = _view(q_i, neighbours, config)
