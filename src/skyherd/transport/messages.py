@@ -124,6 +124,8 @@ def _finite(name: str, *values: ArrayLike) -> None:
 
 
 _POSE = struct.Struct("<4sHHdQII2d2dq")
+_NONE = np.empty((0, 2))
+_NONE.setflags(write=False)
 POSE_HEADER = _POSE.size
 
 
@@ -149,8 +151,8 @@ class Pose:
             self.step,
             self.robot,
             nb.shape[0],
-            *np.asarray(self.q, float),
-            *np.asarray(self.heading, float),
+            *np.asarray(self.q, float).tolist(),
+            *np.asarray(self.heading, float).tolist(),
             self.bcast_seq,
         )
         return head + nb.tobytes()
@@ -163,7 +165,7 @@ class Pose:
             raise MessageError(
                 f"a pose message with {m} neighbours is {POSE_HEADER + 16 * m} bytes, got {len(data)}"
             )
-        nb = np.frombuffer(data, dtype="<f8", offset=POSE_HEADER).reshape(m, 2).astype(float)
+        nb = np.frombuffer(data, dtype="<f8", offset=POSE_HEADER).reshape(m, 2).astype(float) if m else _NONE
         # scalars checked with math, the neighbours in one call: this runs for every robot every step
         if not (_all_finite(stamp, qx, qy, c, s) and (m == 0 or bool(np.isfinite(nb).all()))):
             raise MessageError("pose message carries non-finite values")
@@ -204,8 +206,8 @@ class Wheels:
             self.bcast_seq,
             self.left,
             self.right,
-            *np.asarray(self.u_tilde, float),
-            *np.asarray(self.u_hat, float),
+            *np.asarray(self.u_tilde, float).tolist(),
+            *np.asarray(self.u_hat, float).tolist(),
             self.sent_at,
         )
 
