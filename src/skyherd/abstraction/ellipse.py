@@ -49,15 +49,18 @@ def rotation(theta: float) -> NDArray[np.float64]:
     return np.array([[c, -s], [s, c]])
 
 
-def covariance_entries(theta: float, s1: float, s2: float) -> tuple[float, float, float]:
-    """(Sigma_xx, Sigma_xy, Sigma_yy) of Sigma = R(theta) diag(s1, s2) R(theta)^T, on floats.
-
-    The broadcast's algebra is a handful of 2 x 2 products per step; on Python floats they cost a fraction
-    of numpy's call overhead. Sigma_xy is formed once, so Sigma is exactly symmetric.
-    """
-    c, s = math.cos(theta), math.sin(theta)
+def rotated(c: float, s: float, b00: float, b01: float, b11: float) -> tuple[float, float, float]:
+    """(xx, xy, yy) of R B R^T for the symmetric B = [[b00, b01], [b01, b11]] and R = [[c, -s], [s, c]];
+    R^T B R with -s. On floats: the broadcast's 2 x 2 algebra costs a fraction of numpy's call overhead
+    this way, and the result is exactly symmetric."""
     cc, ss, cs = c * c, s * s, c * s
-    return cc * s1 + ss * s2, cs * (s1 - s2), ss * s1 + cc * s2
+    cross = 2.0 * cs * b01
+    return cc * b00 - cross + ss * b11, cs * (b00 - b11) + (cc - ss) * b01, ss * b00 + cross + cc * b11
+
+
+def covariance_entries(theta: float, s1: float, s2: float) -> tuple[float, float, float]:
+    """(Sigma_xx, Sigma_xy, Sigma_yy) of Sigma = R(theta) diag(s1, s2) R(theta)^T, on floats."""
+    return rotated(math.cos(theta), math.sin(theta), s1, 0.0, s2)
 
 
 def to_covariance(a: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -17,7 +17,7 @@ import sys
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from skyherd.abstraction.ellipse import MU
+from skyherd.abstraction.ellipse import MU, covariance_entries, rotated
 
 
 def h_matrices(theta: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
@@ -69,14 +69,6 @@ def sigma_dot_entries(a: ArrayLike, a_dot: ArrayLike) -> tuple[float, float, flo
     _, _, theta, s1, s2 = np.asarray(a, dtype=np.float64).tolist()
     _, _, theta_dot, s1_dot, s2_dot = np.asarray(a_dot, dtype=np.float64).tolist()
     return rotated(math.cos(theta), math.sin(theta), s1_dot, theta_dot * (s1 - s2), s2_dot)
-
-
-def rotated(c: float, s: float, b00: float, b01: float, b11: float) -> tuple[float, float, float]:
-    """(xx, xy, yy) of R B R^T for the symmetric B = [[b00, b01], [b01, b11]] and R = [[c, -s], [s, c]];
-    R^T B R with -s."""
-    cc, ss, cs = c * c, s * s, c * s
-    cross = 2.0 * cs * b01
-    return cc * b00 - cross + ss * b11, cs * (b00 - b11) + (cc - ss) * b01, ss * b00 + cross + cc * b11
 
 
 _EPS = 0.5 * sys.float_info.epsilon
@@ -205,7 +197,7 @@ def lyapunov_field_matrix(a: ArrayLike, a_dot: ArrayLike) -> tuple[NDArray[np.fl
     _, _, theta, s1, s2 = np.asarray(a, dtype=np.float64).tolist()
     mu_x_dot, mu_y_dot, theta_dot, s1_dot, s2_dot = np.asarray(a_dot, dtype=np.float64).tolist()
     c, s = math.cos(theta), math.sin(theta)
-    sxx, sxy, syy = rotated(c, s, s1, 0.0, s2)  # Sigma = R diag(s1, s2) R^T
+    sxx, sxy, syy = covariance_entries(theta, s1, s2)
     rxx, rxy, ryy = rotated(c, s, s1_dot, theta_dot * (s1 - s2), s2_dot)  # Sigma_dot (sigma_dot)
     out = _lyapunov_entries(sxx, sxy, syy, rxx, rxy, rxy, ryy)
     if out is None:  # not finite, or magnitudes LAPACK would rescale: numpy's eigh

@@ -11,9 +11,8 @@ the pairs), so the result is bit for bit that of ``nullspace._avoidance_numpy``:
 Three kernels, one per phase, so that their times can be reported apart (``skyherd bench --avoidance``):
 ``select_pairs`` (rules 1-2), ``find_thirds`` (rule 3), ``triad_lambdas`` (rules 4-6 and the sum of u^);
 ``own_view`` runs the three for one robot's own view in one call (what a robot process decides on).
-The world uses three more, under the same rules: ``filter_pairs`` and ``max_moved2`` (the neighbour
-sensor's exact test and its Verlet list's staleness test) and ``turn_bound`` with ``arc_step`` (the
-kinematic world's step, bit for bit that of ``KinematicWorld.step_numpy``; ``tests/test_ground.py``).
+The world's neighbour sensor uses two more, under the same rules: ``filter_pairs`` and ``max_moved2`` (its
+exact test and its Verlet list's staleness test).
 Compiled on first use and cached on disk (``cache=True``). ``available()`` is False when numba is missing,
 its JIT is disabled (``NUMBA_DISABLE_JIT=1``) or compilation fails; ``nullspace`` then falls back to numpy
 with a ``JitFallbackWarning``.

@@ -26,8 +26,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import ConfigDict, Field
 
-from skyherd.abstraction.ellipse import S1, S2, THETA, abstract_error, covariance_entries
-from skyherd.abstraction.field import field_matrix_entries, rotated, sigma_dot_entries
+from skyherd.abstraction.ellipse import S1, S2, THETA, abstract_error, covariance_entries, rotated
+from skyherd.abstraction.field import field_matrix_entries, sigma_dot_entries
 from skyherd.errors import ScenarioError, ShapeCommandError
 from skyherd.model.diffdrive import SCARAB, DiffDrive
 
